@@ -1,0 +1,194 @@
+"""The agent's decision core: sense frame in, commands and telemetry out. No I/O.
+
+Like a Gymnasium policy it can run alone (tests, notebooks): feed it
+:class:`~swarm.messages.SenseFrame` objects and it answers each with an
+:class:`AgentOutput`. The process in :mod:`agents.process` wires it to Zenoh; the
+knowledge exchange (hybrid mode) plugs in through :class:`ThresholdExchange`.
+"""
+
+from __future__ import annotations
+
+import random
+from dataclasses import dataclass
+from typing import Protocol
+
+from agents.behaviors import Sonars, nearest, steer
+from agents.knowledge import ExpertState
+from agents.learning import ACTIONS, QLearner, RewardCounter, state_index
+from swarm.config import SwarmConfig
+from swarm.messages import SenseFrame, TaskCommand, Telemetry, VelocityCommand
+
+MODES = ("random", "rl", "hybrid")
+_STATION_KIND = {"refuel_R": ("station_R", 0), "refuel_B": ("station_B", 1)}
+
+
+class ThresholdExchange(Protocol):
+    """What changes an agent's thresholds: nothing (random, rl) or the exchange (hybrid)."""
+
+    def on_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
+
+    def on_death(self, core: AgentCore, frame: SenseFrame) -> None: ...
+
+
+class FixedThresholds:
+    """random and rl modes: thresholds stay as drawn."""
+
+    def on_frame(self, core: AgentCore, frame: SenseFrame) -> None:
+        return None
+
+    def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
+        return None
+
+
+@dataclass
+class AgentOutput:
+    velocity: VelocityCommand
+    task: TaskCommand | None  # only when the actuator changes
+    telemetry: Telemetry | None  # once per simulated second and at each decision
+
+
+def agent_rng(seed: int, robot: str, stream: str) -> random.Random:
+    """An independent, reproducible random stream of one agent (str seeds hash stably)."""
+    return random.Random(f"{seed}:{robot}:{stream}")
+
+
+def initial_thresholds(cfg: SwarmConfig, seed: int, robot: str) -> list[float]:
+    """The same draw in every mode for the same seed and robot, so modes compare fairly."""
+    rng = agent_rng(seed, robot, "thresholds")
+    lo, hi = cfg.learning.threshold_min, cfg.learning.threshold_max
+    return [rng.uniform(lo, hi) for _ in range(2)]
+
+
+class AgentCore:
+    def __init__(
+        self,
+        cfg: SwarmConfig,
+        mode: str,
+        seed: int,
+        robot: str,
+        sonars: Sonars,
+        exchange: ThresholdExchange | None = None,
+        ticks_per_second: int = 10,
+    ) -> None:
+        if mode not in MODES:
+            raise ValueError(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
+        self.cfg = cfg
+        self.mode = mode
+        self.sonars = sonars
+        self.exchange = exchange or FixedThresholds()
+        self.ticks_per_second = ticks_per_second
+        self.thresholds = initial_thresholds(cfg, seed, robot)
+        self.learner = QLearner(cfg.learning, agent_rng(seed, robot, "actions"))
+        self.expert = ExpertState(cfg.exchange.beta)
+        self.action: int | None = None
+        self.action_state = 0
+        self.action_start = 0.0
+        self.counter = RewardCounter()
+        self.deaths = 0
+        self.actuator = False
+        self.last_reward = 0.0
+        self.last_frame: SenseFrame | None = None
+
+    # ---- decisions -----------------------------------------------------------------------
+
+    def _choose(self, state: int) -> int:
+        if self.mode == "random":
+            return self.learner.rng.randrange(len(ACTIONS))
+        return self.learner.choose(state)
+
+    def _finished(self, frame: SenseFrame, state: int) -> bool:
+        """The action has finished: the state changed, its refuel reached full_level, or it
+        timed out (METHOD.md's reading of "the action has finished")."""
+        if state != self.action_state:
+            return True
+        if frame.time - self.action_start >= self.cfg.learning.action_timeout_s - 1e-9:
+            return True
+        name = ACTIONS[self.action] if self.action is not None else ""
+        if name in _STATION_KIND:
+            return frame.power.levels[_STATION_KIND[name][1]] >= self.cfg.learning.full_level
+        return False
+
+    def _track_step(self, frame: SenseFrame) -> None:
+        """Count this step for the reward of the running action."""
+        prev = self.last_frame
+        below = any(x < t for x, t in zip(frame.power.levels, self.thresholds))
+        self.counter.add_step(frame.task.working, below)
+        if prev is not None and frame.deaths == prev.deaths:
+            full = self.cfg.learning.full_level
+            for k, (before, now) in enumerate(zip(prev.power.levels, frame.power.levels)):
+                if before < full <= now and (frame.power.refilling[k] or prev.power.refilling[k]):
+                    self.counter.refuel_completed = True
+
+    def on_sense(self, frame: SenseFrame) -> AgentOutput:
+        died = frame.deaths > self.deaths
+        if died:
+            self.deaths = frame.deaths
+            self.exchange.on_death(self, frame)
+        self.exchange.on_frame(self, frame)
+        full = self.cfg.learning.full_level
+        state = state_index(frame.power.levels, self.thresholds, full)
+        decision = False
+        if self.action is None:
+            self.action = self._choose(state)
+            self._start(frame, state)
+            decision = True
+        else:
+            self._track_step(frame)
+            if died or self._finished(frame, state):
+                reward = self.counter.reward(self.cfg.learning)
+                if self.mode != "random":
+                    self.learner.update(self.action_state, self.action, reward, state)
+                self.last_reward = reward
+                self.action = self._choose(state)
+                self._start(frame, state)
+                decision = True
+        self.last_frame = frame
+        if frame.tick % self.ticks_per_second == 0:
+            self.expert.update(frame.lifetime, frame.task.points)
+        v, w, actuator = self._behave(frame)
+        task = None
+        if actuator != self.actuator:
+            self.actuator = actuator
+            task = TaskCommand(frame.tick, actuator)
+        telemetry = None
+        if decision or frame.tick % self.ticks_per_second == 0:
+            telemetry = self.telemetry(frame, decision)
+        return AgentOutput(VelocityCommand(frame.tick, v, w), task, telemetry)
+
+    def _start(self, frame: SenseFrame, state: int) -> None:
+        self.action_state = state
+        self.action_start = frame.time
+        self.counter = RewardCounter()
+
+    # ---- behaviour -----------------------------------------------------------------------
+
+    def _behave(self, frame: SenseFrame) -> tuple[float, float, bool]:
+        """The running action's potential-field behaviour: (v, w, task actuator)."""
+        b = self.cfg.behavior
+        name = ACTIONS[self.action] if self.action is not None else "work"
+        detections = frame.fiducials.detections
+        if name in _STATION_KIND:
+            kind, k = _STATION_KIND[name]
+            if frame.power.refilling[k]:
+                return 0.0, 0.0, False  # on the station: stand and fill up
+            goal = nearest(detections, kind)
+            actuator = False
+        else:
+            goal = nearest(detections, "task")
+            actuator = True
+            if frame.task.in_area and (goal is None or goal.range <= b.settle_range):
+                return 0.0, 0.0, True
+        v, w = steer(goal, frame.sonar.ranges, self.sonars, detections, b, b.max_v, b.max_w)
+        return v, w, actuator
+
+    # ---- telemetry -----------------------------------------------------------------------
+
+    def telemetry(self, frame: SenseFrame, decision: bool, final: bool = False) -> Telemetry:
+        state = state_index(frame.power.levels, self.thresholds, self.cfg.learning.full_level)
+        return Telemetry(
+            frame.tick, frame.time, self.mode, state,
+            ACTIONS[self.action] if self.action is not None else "",
+            decision, self.last_reward if decision else 0.0, tuple(self.thresholds),
+            self.expert.value, self.learner.epsilon if self.mode != "random" else 1.0,
+            self.learner.updates, self.learner.flat(), final,
+        )

@@ -1,0 +1,160 @@
+"""The agent process: wires one robot's key space on Zenoh to an :class:`AgentCore`.
+
+It knows nothing of the simulator. It waits for its robot to appear (the robot's
+liveliness token), asks for the sonar geometry, declares its own token, and then answers
+every sense frame with a velocity command. It exits cleanly when the world ends (the
+world state says so, or the simulator's token goes) or on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+from dataclasses import dataclass
+from typing import Any
+
+import zenoh
+
+from agents.behaviors import Sonars
+from agents.core import AgentCore
+from swarm.config import SwarmConfig
+from swarm.drops import DropCounter
+from swarm.keys import WorldKeys
+from swarm.messages import MessageError, SenseFrame, SonarGeometry, WorldState, decode
+from swarm.transport import Endpoints, Inbox, declare_liveliness_watch, open_session
+
+log = logging.getLogger("swarm.agent")
+
+GEOMETRY_TIMEOUT_S = 2.0
+WAIT_LOG_PERIOD_S = 5.0
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    robot: str
+    mode: str = "rl"
+    seed: int = 1
+    world_id: str = "default"
+    endpoints: Endpoints = Endpoints()
+
+
+class AgentProcess:
+    def __init__(self, cfg: SwarmConfig, options: AgentOptions) -> None:
+        self.cfg = cfg
+        self.options = options
+        self.keys = WorldKeys(options.world_id)
+        self.robot = self.keys.robot(options.robot)
+        self.inbox = Inbox()
+        self.drops = DropCounter(log)
+        self.stop_requested = False
+        self.core: AgentCore | None = None
+
+    def request_stop(self, *_: Any) -> None:
+        self.stop_requested = True
+        self.inbox.wake("stop")
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGTERM, self.request_stop)
+        signal.signal(signal.SIGINT, self.request_stop)
+
+    def run(self) -> int:
+        session = open_session(self.options.endpoints)
+        declared: list[Any] = []
+        try:
+            return self._run(session, declared)
+        finally:
+            for entity in reversed(declared):
+                entity.undeclare()
+            session.close()
+
+    def _run(self, session: zenoh.Session, declared: list[Any]) -> int:
+        rk = self.robot
+        block = zenoh.CongestionControl.BLOCK
+        declared.append(session.declare_subscriber(rk.sense, self.inbox.callback("sense")))
+        declared.append(
+            session.declare_subscriber(self.keys.world_state, self.inbox.callback("world"))
+        )
+        declared.append(declare_liveliness_watch(session, self.keys.alive_sim, self.inbox, "sim"))
+        declared.append(declare_liveliness_watch(session, rk.alive_robot, self.inbox, "robot"))
+        cmd_vel = session.declare_publisher(rk.cmd_vel, congestion_control=block, express=True)
+        cmd_task = session.declare_publisher(rk.cmd_task, congestion_control=block)
+        telemetry = session.declare_publisher(rk.telemetry, congestion_control=block)
+        declared += [cmd_vel, cmd_task, telemetry]
+
+        if not self._wait_for_robot():
+            return 0
+        geometry = self._ask_geometry(session)
+        if geometry is None:
+            return 0
+        self.core = core = AgentCore(
+            self.cfg, self.options.mode, self.options.seed, rk.name,
+            Sonars.from_geometry(geometry), ticks_per_second=round(1 / self.cfg.world.dt),
+        )
+        declared.append(session.liveliness().declare_token(rk.alive_agent))
+        log.info("agent for %s is live (mode %s, seed %d)", rk.name, self.options.mode, self.options.seed)
+
+        sim_seen = True
+        while not self.stop_requested:
+            item = self.inbox.get()
+            if item is None:
+                continue
+            if item.tag == "sense":
+                try:
+                    frame = decode(SenseFrame, item.payload)
+                except MessageError as exc:
+                    self.drops.drop("invalid", item.key, str(exc))
+                    continue
+                out = core.on_sense(frame)
+                if out.telemetry is not None:
+                    telemetry.put(out.telemetry.encode())
+                if out.task is not None:
+                    cmd_task.put(out.task.encode())
+                cmd_vel.put(out.velocity.encode())
+            elif item.tag == "world":
+                try:
+                    state = decode(WorldState, item.payload)
+                except MessageError as exc:
+                    self.drops.drop("invalid", item.key, str(exc))
+                    continue
+                if state.state == "ended":
+                    log.info("world %s ended; agent for %s exits", self.keys.world, rk.name)
+                    break
+            elif item.tag == "sim":
+                sim_seen = item.alive
+                if not sim_seen:
+                    log.info("simulator is gone; agent for %s exits", rk.name)
+                    break
+        if core.last_frame is not None:
+            telemetry.put(core.telemetry(core.last_frame, False, final=True).encode())
+        return 0
+
+    def _wait_for_robot(self) -> bool:
+        """Block until the robot's liveliness token exists; False if asked to stop."""
+        while not self.stop_requested:
+            item = self.inbox.get(timeout=WAIT_LOG_PERIOD_S)
+            if item is None:
+                log.info("waiting for robot %s to appear", self.robot.name)
+            elif item.tag == "robot" and item.alive:
+                return True
+        return False
+
+    def _ask_geometry(self, session: zenoh.Session) -> SonarGeometry | None:
+        """Player-style geometry request; retried until answered or stopped."""
+        while not self.stop_requested:
+            replies = session.get(self.robot.sonar_geometry, timeout=GEOMETRY_TIMEOUT_S)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                try:
+                    return decode(SonarGeometry, reply.ok.payload.to_bytes())
+                except MessageError as exc:
+                    self.drops.drop("invalid", self.robot.sonar_geometry, str(exc))
+            log.info("no sonar geometry from %s yet; asking again", self.robot.name)
+        return None
+
+
+def run_agent(cfg: SwarmConfig, options: AgentOptions) -> int:
+    """Run one agent until its world ends or a signal; return the process exit code."""
+    process = AgentProcess(cfg, options)
+    process.install_signal_handlers()
+    return process.run()

@@ -1,0 +1,320 @@
+"""One step of the whole world, with no I/O: physics, motors, sensors, resources, deaths.
+
+Robots are pymunk boxes driven like pymunk's tank example: a kinematic control body per
+robot carries the wheel velocities, and a pivot and a gear joint with bounded force pull
+the body along. The bounded force is the wheels' traction, so a robot standing on a
+station holds its ground against a robot pushing it: stations block, as in the paper.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pymunk
+
+from simulator.resources import ResourceModel, ResourceStep
+from simulator.robot import clip_command, motor_step, sonar_poses
+from simulator.sensors import box_segments, range_bearing, sonar_ranges
+from simulator.world import Arena
+from swarm.config import RESOURCE_TYPES, WorldConfig
+from swarm.messages import (
+    Fiducial,
+    Fiducials,
+    Odometry,
+    Power,
+    RobotEvent,
+    RobotStatus,
+    SenseFrame,
+    SonarGeometry,
+    SonarPose,
+    SonarScan,
+    TaskState,
+)
+
+GRAVITY = 9.81
+TRACTION_MU = 0.5  # wheel-floor friction coefficient
+SUBSTEPS = 2
+RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
+WALL_CLEARANCE = 0.35  # a spawn point keeps this far from the walls
+
+
+@dataclass
+class Life:
+    """Book-keeping of one robot across its lives, in whole steps so that sums are exact."""
+
+    dt: float
+    points_per_step: float
+    life_steps: int = 0
+    work_steps: int = 0
+    total_work_steps: int = 0
+    deaths: int = 0
+    lives: list[float] = field(default_factory=list)  # lengths of the lives that ended, s
+
+    @property
+    def lifetime(self) -> float:
+        return self.life_steps * self.dt
+
+    @property
+    def points(self) -> float:
+        return self.work_steps * self.points_per_step
+
+    @property
+    def total_points(self) -> float:
+        return self.total_work_steps * self.points_per_step
+
+
+class Engine:
+    """The simulated world. ``step()`` advances one fixed step of ``cfg.dt``."""
+
+    def __init__(self, cfg: WorldConfig, seed: int) -> None:
+        self.cfg = cfg
+        self.model = cfg.robot
+        self.names: tuple[str, ...] = cfg.names()
+        self.index = {name: i for i, name in enumerate(self.names)}
+        self.rng = np.random.default_rng(seed)
+        self.arena = Arena.from_config(cfg)
+        self.tick = 0
+        n = len(self.names)
+        rc = cfg.resources
+        consumption = self.rng.uniform(rc.consumption_min, rc.consumption_max, (n, 2))
+        self.resources = ResourceModel(cfg, consumption)
+        self.sonar_pose = np.array(sonar_poses(self.model), dtype=float).reshape(-1, 3)
+        self.motor = np.zeros((n, 2))
+        self.target = np.zeros((n, 2))
+        self.last_command = np.full(n, -math.inf)
+        self.actuator = np.zeros(n, dtype=bool)
+        pps = cfg.task_area.points_per_s * cfg.dt
+        self.lives = [Life(cfg.dt, pps) for _ in range(n)]
+        self.last_step = ResourceStep(
+            np.zeros((n, len(RESOURCE_TYPES)), bool), np.zeros(n, bool), np.zeros(n, bool),
+            np.zeros(n, bool),
+        )
+        self._build_space()
+        self.pos = np.zeros((n, 2))
+        self.yaw = np.zeros(n)
+        for i in range(n):
+            self._place(i, self._free_spawn(exclude=i, placed=i))
+        self._read_poses()
+        self._observation: tuple[int, dict[str, np.ndarray]] | None = None
+
+    @property
+    def time(self) -> float:
+        return self.tick * self.cfg.dt
+
+    # ---- construction -------------------------------------------------------------------
+
+    def _build_space(self) -> None:
+        space = pymunk.Space()
+        space.gravity = (0.0, 0.0)
+        space.iterations = 20
+        for (ax, ay), (bx, by) in self.arena.walls:
+            wall = pymunk.Segment(space.static_body, (ax, ay), (bx, by), 0.0)
+            wall.friction = 0.3
+            wall.elasticity = 0.0
+            space.add(wall)
+        m = self.model
+        traction = TRACTION_MU * m.mass * GRAVITY
+        self.bodies: list[pymunk.Body] = []
+        self.controls: list[pymunk.Body] = []
+        for i in range(len(self.names)):
+            body = pymunk.Body(m.mass, pymunk.moment_for_box(m.mass, (m.length, m.width)))
+            shape = pymunk.Poly.create_box(body, (m.length, m.width))
+            shape.friction = 0.3
+            shape.elasticity = 0.0
+            shape.filter = pymunk.ShapeFilter(group=i + 1)
+            control = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            pivot = pymunk.PivotJoint(control, body, (0, 0), (0, 0))
+            pivot.max_bias = 0.0
+            pivot.max_force = traction
+            gear = pymunk.GearJoint(control, body, 0.0, 1.0)
+            gear.max_bias = 0.0
+            gear.max_force = traction * m.width / 2
+            space.add(body, shape, control, pivot, gear)
+            self.bodies.append(body)
+            self.controls.append(control)
+        self.space = space
+
+    def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
+        """A random free pose: clear of walls, stations, the task area and other robots."""
+        cfg = self.cfg
+        others = [j for j in range(placed if placed is not None else len(self.names))]
+        others = [j for j in others if j != exclude]
+        candidates = cfg.spawn_points
+        best, best_gap = None, -1.0
+        for _ in range(2000):
+            if candidates:
+                x, y = candidates[int(self.rng.integers(len(candidates)))]
+            else:
+                x = float(self.rng.uniform(WALL_CLEARANCE, cfg.width - WALL_CLEARANCE))
+                y = float(self.rng.uniform(WALL_CLEARANCE, cfg.height - WALL_CLEARANCE))
+            yaw = float(self.rng.uniform(-math.pi, math.pi))
+            p = np.array([[x, y]])
+            if not candidates and (
+                self.resources.at_station(p).any() or self.resources.in_task_area(p).any()
+            ):
+                continue
+            gap = min((float(np.hypot(*(self.pos[j] - p[0]))) for j in others), default=1e9)
+            if gap >= cfg.spawn_margin:
+                return x, y, yaw
+            if gap > best_gap:
+                best, best_gap = (x, y, yaw), gap
+        assert best is not None
+        return best
+
+    def _place(self, i: int, pose: tuple[float, float, float]) -> None:
+        x, y, yaw = pose
+        body, control = self.bodies[i], self.controls[i]
+        body.position = (x, y)
+        body.angle = yaw
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0
+        control.velocity = (0.0, 0.0)
+        control.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(body)
+        self.motor[i] = 0.0
+        self.pos[i] = (x, y)
+        self.yaw[i] = yaw
+
+    def _read_poses(self) -> None:
+        for i, body in enumerate(self.bodies):
+            p = body.position
+            self.pos[i, 0] = p.x
+            self.pos[i, 1] = p.y
+            self.yaw[i] = body.angle
+
+    # ---- inputs ---------------------------------------------------------------------------
+
+    def command(self, index: int, v: float, w: float) -> None:
+        """A velocity command, taken at the current simulated time."""
+        self.target[index] = clip_command(self.model, v, w)
+        self.last_command[index] = self.time
+
+    def set_actuator(self, index: int, on: bool) -> None:
+        self.actuator[index] = bool(on)
+
+    # ---- the step -------------------------------------------------------------------------
+
+    def step(self) -> list[tuple[int, RobotEvent]]:
+        """Advance one step; return the death and restart events it caused."""
+        dt = self.cfg.dt
+        self.motor = motor_step(self.model, self.motor, self.target, self.last_command,
+                                self.time, dt)
+        sub = dt / SUBSTEPS
+        for _ in range(SUBSTEPS):
+            for i, body in enumerate(self.bodies):
+                v, w = self.motor[i]
+                a = body.angle
+                control = self.controls[i]
+                control.velocity = (v * math.cos(a), v * math.sin(a))
+                control.angular_velocity = w
+            self.space.step(sub)
+        self._read_poses()
+        step = self.resources.step(self.pos, self.actuator, dt)
+        self.last_step = step
+        for life, working in zip(self.lives, step.working.tolist()):
+            life.life_steps += 1
+            if working:
+                life.work_steps += 1
+                life.total_work_steps += 1
+        self.tick += 1
+        events: list[tuple[int, RobotEvent]] = []
+        for i in np.flatnonzero(step.died):
+            events.extend(self._die_and_restart(int(i)))
+        self._observation = None
+        return events
+
+    def _die_and_restart(self, i: int) -> list[tuple[int, RobotEvent]]:
+        life = self.lives[i]
+        t = self.time
+        x, y = float(self.pos[i, 0]), float(self.pos[i, 1])
+        life.deaths += 1
+        life.lives.append(life.lifetime)
+        death = RobotEvent(t, "death", life.deaths, life.lifetime, life.points, x, y)
+        life.life_steps = 0
+        life.work_steps = 0
+        self.resources.restart(i)
+        self.actuator[i] = False
+        self.target[i] = 0.0
+        pose = self._free_spawn(exclude=i)
+        self._place(i, pose)
+        restart = RobotEvent(t, "restart", life.deaths, 0.0, 0.0, pose[0], pose[1])
+        return [(i, death), (i, restart)]
+
+    # ---- outputs --------------------------------------------------------------------------
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Every robot's sonar and fiducial readings for the current state (cached)."""
+        if self._observation is not None and self._observation[0] == self.tick:
+            return self._observation[1]
+        m = self.model
+        n = len(self.names)
+        segs = box_segments(self.pos, self.yaw, m.length, m.width)
+        seg_owner = np.repeat(np.arange(n), 4)
+        all_segs = np.concatenate([self.arena.walls, segs]) if n else self.arena.walls
+        owners = np.concatenate([np.full(len(self.arena.walls), -1), seg_owner])
+        sonar = sonar_ranges(
+            self.pos, self.yaw, self.sonar_pose, math.radians(m.sonar_cone_deg), RAYS_PER_CONE,
+            all_segs, owners, m.sonar_min, m.sonar_max,
+        )
+        mr, mb = range_bearing(self.pos, self.yaw, self.arena.marker_xy)
+        rr, rb = range_bearing(self.pos, self.yaw, self.pos)
+        obs = {"sonar": sonar, "marker_range": mr, "marker_bearing": mb,
+               "robot_range": rr, "robot_bearing": rb}
+        self._observation = (self.tick, obs)
+        return obs
+
+    def odometry(self, i: int) -> Odometry:
+        yaw = (float(self.yaw[i]) + math.pi) % (2 * math.pi) - math.pi
+        return Odometry(self.time, float(self.pos[i, 0]), float(self.pos[i, 1]), yaw,
+                        float(self.motor[i, 0]), float(self.motor[i, 1]))
+
+    def sonar(self, i: int) -> SonarScan:
+        return SonarScan(self.time, tuple(self.observe()["sonar"][i].tolist()))
+
+    def fiducials(self, i: int) -> Fiducials:
+        obs = self.observe()
+        reach = self.model.fiducial_range
+        half_fov = math.radians(self.model.fiducial_fov_deg) / 2
+        found = []
+        mr, mb = obs["marker_range"][i].tolist(), obs["marker_bearing"][i].tolist()
+        for marker, r, b in zip(self.arena.markers, mr, mb):
+            if r <= reach and abs(b) <= half_fov + 1e-9:
+                found.append(Fiducial(marker.kind, marker.id, r, b))
+        rr, rb = obs["robot_range"][i].tolist(), obs["robot_bearing"][i].tolist()
+        for j, (r, b) in enumerate(zip(rr, rb)):
+            if j != i and r <= reach and abs(b) <= half_fov + 1e-9:
+                found.append(Fiducial("robot", -1, r, b))
+        return Fiducials(self.time, tuple(found))
+
+    def power(self, i: int) -> Power:
+        levels = tuple(self.resources.levels[i].tolist())
+        refilling = tuple(bool(x) for x in self.last_step.refilling[i])
+        return Power(self.time, RESOURCE_TYPES, levels, refilling)
+
+    def task_state(self, i: int) -> TaskState:
+        in_area = bool(self.resources.in_task_area(self.pos[i : i + 1])[0])
+        working = in_area and bool(self.actuator[i])
+        return TaskState(self.time, in_area, working, self.lives[i].points)
+
+    def sense(self, i: int) -> SenseFrame:
+        life = self.lives[i]
+        return SenseFrame(
+            self.tick, self.time, self.odometry(i), self.sonar(i), self.fiducials(i),
+            self.power(i), self.task_state(i), life.lifetime, life.deaths,
+        )
+
+    def status(self, i: int) -> RobotStatus:
+        life = self.lives[i]
+        commanded = (self.time - self.last_command[i]) <= self.model.watchdog_s + 1e-9
+        return RobotStatus(
+            self.time, True, life.lifetime, life.points, life.deaths, life.total_points,
+            float(self.pos[i, 0]), float(self.pos[i, 1]), float(self.yaw[i]),
+            tuple(self.resources.levels[i].tolist()), bool(commanded),
+        )
+
+    def sonar_geometry(self) -> SonarGeometry:
+        m = self.model
+        poses = tuple(SonarPose(float(x), float(y), float(a)) for x, y, a in self.sonar_pose)
+        return SonarGeometry(poses, m.sonar_min, m.sonar_max, math.radians(m.sonar_cone_deg))

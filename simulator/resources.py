@@ -1,0 +1,60 @@
+"""Resource consumption, refuelling at stations, task points and death, for all robots."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.config import RESOURCE_TYPES, WorldConfig
+
+
+@dataclass
+class ResourceStep:
+    """What one step did: who refilled what, who worked, who died."""
+
+    refilling: np.ndarray  # (N, R) bool
+    in_task: np.ndarray  # (N,) bool
+    working: np.ndarray  # (N,) bool
+    died: np.ndarray  # (N,) bool
+
+
+class ResourceModel:
+    """Levels of every robot, (N, R) in [0, 1], and the rules that change them."""
+
+    def __init__(self, cfg: WorldConfig, consumption: np.ndarray) -> None:
+        self.cfg = cfg
+        self.consumption = consumption  # (N, R) level per second
+        n = len(consumption)
+        self.levels = np.full((n, len(RESOURCE_TYPES)), cfg.resources.initial_level)
+        st = cfg.stations
+        self._station_xy = np.array([[s.x, s.y] for s in st], dtype=float)
+        self._station_r2 = np.array([s.radius**2 for s in st])
+        # (S, R): what a robot at station j gains of each resource per second
+        self._gain = np.zeros((len(st), len(RESOURCE_TYPES)))
+        for j, s in enumerate(st):
+            self._gain[j, RESOURCE_TYPES.index(s.resource)] = s.rate
+        ta = cfg.task_area
+        self._task_xy = np.array([ta.x, ta.y])
+        self._task_r2 = ta.radius**2
+
+    def at_station(self, pos: np.ndarray) -> np.ndarray:
+        """(N, S) bool: robot centre within a station's radius."""
+        d = pos[:, None, :] - self._station_xy[None, :, :]
+        return (d**2).sum(-1) <= self._station_r2[None, :]
+
+    def in_task_area(self, pos: np.ndarray) -> np.ndarray:
+        return ((pos - self._task_xy) ** 2).sum(-1) <= self._task_r2
+
+    def step(self, pos: np.ndarray, actuator: np.ndarray, dt: float) -> ResourceStep:
+        """Consume, refill, and report deaths (a level reached 0) for one step."""
+        inside = self.at_station(pos)
+        gain = inside @ self._gain
+        refilling = (gain > 0) & (self.levels < 1.0)
+        self.levels = np.clip(self.levels + (gain - self.consumption) * dt, 0.0, 1.0)
+        died = (self.levels <= 0.0).any(axis=1)
+        in_task = self.in_task_area(pos)
+        return ResourceStep(refilling, in_task, in_task & actuator, died)
+
+    def restart(self, index: int) -> None:
+        self.levels[index] = self.cfg.resources.initial_level

@@ -1,0 +1,260 @@
+"""The ``swarm`` command line: the only module that knows both the simulator and the agents.
+
+Exit codes: 0 success, 1 failure, 2 bad usage or configuration; errors are one line.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import os
+import signal
+import sys
+from datetime import datetime
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from swarm import __version__
+from swarm.config import ConfigError, SwarmConfig, load_config
+from swarm.transport import Endpoints, TransportError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    help="zenoh-swarm: cooperatively learning robots (Richert et al. 2006) over Eclipse Zenoh.",
+)
+
+WorldOpt = Annotated[str, typer.Option("--world", help="Built-in world name (paper) or a TOML file.")]
+RobotsOpt = Annotated[
+    int | None, typer.Option("--robots", min=0, help="Number of robots (default: the world's).")
+]
+SeedOpt = Annotated[int, typer.Option("--seed", help="Run seed: world draws and agent streams.")]
+WorldIdOpt = Annotated[
+    str, typer.Option("--world-id", help="Key prefix swarm/<id>: worlds with other ids never mix.")
+]
+ListenOpt = Annotated[
+    list[str] | None,
+    typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:0."),
+]
+ConnectOpt = Annotated[
+    list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable).")
+]
+ZenohConfigOpt = Annotated[
+    Path | None,
+    typer.Option("--zenoh-config", help="A Zenoh json5 configuration file (replaces the defaults)."),
+]
+LogLevelOpt = Annotated[str, typer.Option("--log-level", help="debug, info, warning or error.")]
+
+
+def fail(message: str, code: int = 2) -> None:
+    typer.echo(f"swarm: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def setup_logging(level: str, role: str) -> None:
+    numeric = logging.getLevelName(level.upper())
+    if not isinstance(numeric, int):
+        fail(f"unknown log level {level!r}")
+    logging.basicConfig(
+        level=numeric, stream=sys.stderr,
+        format=f"%(asctime)s {role} %(levelname)s %(name)s: %(message)s",
+    )
+
+
+def die_with_parent() -> None:
+    """A child started by ``swarm run`` gets SIGTERM when its parent dies (Linux)."""
+    if os.environ.get("SWARM_DIE_WITH_PARENT") != "1" or not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:
+        sys.exit(1)
+
+
+def parse_rtf(value: str) -> float | None:
+    if value.strip().lower() in ("max", "lockstep", ""):
+        return None
+    try:
+        rtf = float(value)
+    except ValueError:
+        fail(f"--rtf must be 'max' or a positive number, not {value!r}")
+    if not (rtf > 0 and math.isfinite(rtf)):
+        fail(f"--rtf must be 'max' or a positive number, not {value!r}")
+    return rtf
+
+
+def get_config(world: str, robots: int | None) -> SwarmConfig:
+    try:
+        return load_config(world, robots)
+    except ConfigError as exc:
+        fail(str(exc))
+        raise  # unreachable
+
+
+def endpoints(
+    listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None,
+    mode: str = "peer",
+) -> Endpoints:
+    return Endpoints.from_options(listen, connect, mode, zenoh_config)
+
+
+@app.command()
+def sim(
+    world: WorldOpt = "paper",
+    robots: RobotsOpt = None,
+    seed: SeedOpt = 1,
+    duration: Annotated[
+        float | None, typer.Option(help="Stop after this many simulated seconds (default: never).")
+    ] = None,
+    rtf: Annotated[
+        str, typer.Option(help="'max': lockstep, as fast as the agents answer; X: real time x X.")
+    ] = "max",
+    world_id: WorldIdOpt = "default",
+    wait_for_agents: Annotated[
+        bool, typer.Option(help="Lockstep: start stepping only when every robot has an agent.")
+    ] = True,
+    observer: Annotated[
+        list[str] | None,
+        typer.Option(help="Also wait for this observer's liveliness token before the first step."),
+    ] = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Run the simulator: pymunk physics behind each robot's Pioneer 2DX key space."""
+    die_with_parent()
+    setup_logging(log_level, "sim")
+    cfg = get_config(world, robots)
+    if duration is not None and not (duration > 0 and math.isfinite(duration)):
+        fail("--duration must be a positive number of simulated seconds")
+    from simulator.driver import SimOptions, run_simulator
+
+    options = SimOptions(
+        world_id=world_id, seed=seed, duration=duration, rtf=parse_rtf(rtf),
+        wait_for_agents=wait_for_agents, observers=tuple(observer or ()),
+        endpoints=endpoints(listen, connect, zenoh_config),
+    )
+    try:
+        raise typer.Exit(run_simulator(cfg, options))
+    except (TransportError, ValueError) as exc:
+        fail(str(exc))
+
+
+@app.command()
+def agent(
+    robot: Annotated[str, typer.Option("--robot", help="The robot this agent drives.")],
+    mode: Annotated[str, typer.Option(help="random, rl or hybrid.")] = "rl",
+    world: WorldOpt = "paper",
+    robots: RobotsOpt = None,
+    seed: SeedOpt = 1,
+    world_id: WorldIdOpt = "default",
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Run one agent: behaviours, Q-learning and (hybrid) the knowledge exchange."""
+    die_with_parent()
+    setup_logging(log_level, f"agent-{robot}")
+    cfg = get_config(world, robots)
+    from agents.core import MODES
+    from agents.process import AgentOptions, run_agent
+
+    if mode not in MODES:
+        fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
+    if mode == "hybrid":
+        fail("hybrid mode (the knowledge exchange) is not built yet; use random or rl")
+    try:
+        options = AgentOptions(robot, mode, seed, world_id, endpoints(listen, connect, zenoh_config))
+        raise typer.Exit(run_agent(cfg, options))
+    except (TransportError, ValueError) as exc:
+        fail(str(exc))
+
+
+@app.command()
+def run(
+    robots: RobotsOpt = 3,
+    mode: Annotated[str, typer.Option(help="random or rl (hybrid: with the knowledge exchange).")] = "rl",
+    duration: Annotated[float, typer.Option(help="Simulated seconds.")] = 7200.0,
+    seed: SeedOpt = 1,
+    out: Annotated[
+        Path | None, typer.Option(help="Output folder (default: runs/<date>-<mode>-s<seed>).")
+    ] = None,
+    rtf: Annotated[
+        str, typer.Option(help="'max': lockstep, as fast as possible; X: real time x X.")
+    ] = "max",
+    world: WorldOpt = "paper",
+    world_id: WorldIdOpt = "run",
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+    plots: Annotated[bool, typer.Option(help="Draw the PNG plots.")] = True,
+    log_level: LogLevelOpt = "warning",
+) -> None:
+    """Start a simulator and one agent process per robot on loopback; write summary.json,
+    metrics.csv and plots to --out."""
+    setup_logging(log_level, "run")
+    cfg = get_config(world, robots)
+    from agents.core import MODES
+
+    if mode not in MODES:
+        fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
+    if mode == "hybrid":
+        fail("hybrid mode (the knowledge exchange) is not built yet; use random or rl")
+    if not (duration > 0 and math.isfinite(duration)):
+        fail("--duration must be a positive number of simulated seconds")
+    from swarm.run import RunError, RunOptions, SwarmRun
+
+    if out is None:
+        out = Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{mode}-s{seed}"
+    options = RunOptions(
+        robots=len(cfg.world.names()), mode=mode, duration=duration, seed=seed, out=out,
+        rtf=parse_rtf(rtf), world=world, world_id=world_id, progress=progress, plots=plots,
+    )
+    swarm_run = SwarmRun(cfg, options)
+    signal.signal(signal.SIGINT, swarm_run.request_stop)
+    signal.signal(signal.SIGTERM, swarm_run.request_stop)
+    try:
+        summary = swarm_run.run()
+    except RunError as exc:
+        fail(str(exc), code=1)
+    except TransportError as exc:
+        fail(str(exc), code=1)
+    print_summary(summary, out)
+    if not summary["completed"]:
+        raise typer.Exit(1 if not swarm_run.stop_requested else 130)
+
+
+def print_summary(summary: dict, out: Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{summary['mode']} run, seed {summary['seed']}: "
+                  f"{summary['duration_s']:.0f} s simulated in {summary['wall_s']:.1f} s "
+                  f"(x{summary['real_time_factor']})")
+    for column in ("robot", "task points", "deaths", "mean lifetime (s)", "thresholds R, B"):
+        table.add_column(column, justify="right")
+    for r in summary["robots"]:
+        th = r["thresholds"]
+        table.add_row(r["name"], f"{r['task_points']:.1f}", str(r["deaths"]),
+                      f"{r['mean_lifetime_s']:.1f}", f"{th[0]:.3f}, {th[1]:.3f}" if th else "-")
+    totals = summary["totals"]
+    table.add_row("all", f"{totals['task_points']:.1f}", str(totals["deaths"]), "", "")
+    console = Console()
+    console.print(table)
+    console.print(f"results in {out}/ (summary.json, metrics.csv, levels.png, paths.png, performance.png)")
+
+
+@app.command()
+def version() -> None:
+    """Print the version."""
+    typer.echo(__version__)
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,420 @@
+"""Message schemas of the robot key space and their msgpack encoding.
+
+Every payload is a msgpack map ``{"_v": SCHEMA_VERSION, "_t": KIND, <fields>}``; nested
+messages are plain maps of their fields. Units are SI, angles in radians, frames follow
+REP 103 (x forward, y left, yaw counter-clockwise; world origin at the arena's lower-left
+corner). :func:`decode` turns anything that is not a valid message of the expected kind
+(bad msgpack, trailing bytes, wrong version, missing or extra fields, wrong types, NaN or
+infinities, values out of range) into a :class:`MessageError`; it never returns a
+half-valid message.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from typing import Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
+
+import msgpack
+
+SCHEMA_VERSION = 1
+
+M = TypeVar("M", bound="Message")
+
+
+class MessageError(ValueError):
+    """A payload that does not decode or validate."""
+
+
+# ---- field parsers ----------------------------------------------------------------------
+
+
+def _float(value: Any, path: str) -> float:
+    if type(value) is float:
+        if value - value != 0.0:  # NaN or infinity, faster than math.isfinite
+            raise MessageError(f"{path}: not a finite number")
+        return value
+    if type(value) is int:
+        return float(value)
+    raise MessageError(f"{path}: expected a number, got {type(value).__name__}")
+
+
+def _int(value: Any, path: str) -> int:
+    if type(value) is not int:
+        raise MessageError(f"{path}: expected an integer, got {type(value).__name__}")
+    return value
+
+
+def _bool(value: Any, path: str) -> bool:
+    if type(value) is not bool:
+        raise MessageError(f"{path}: expected a boolean, got {type(value).__name__}")
+    return value
+
+
+def _str(value: Any, path: str) -> str:
+    if type(value) is not str:
+        raise MessageError(f"{path}: expected a string, got {type(value).__name__}")
+    if len(value) > 256:
+        raise MessageError(f"{path}: string longer than 256 characters")
+    return value
+
+
+def _map(value: Any, path: str) -> dict[str, Any]:
+    if type(value) is not dict:
+        raise MessageError(f"{path}: expected a map, got {type(value).__name__}")
+    return value
+
+
+_MAX_ITEMS = 4096
+
+
+def _parser(kind: Any) -> Any:
+    """A function (value, path) -> parsed value for an annotated field type."""
+    if kind is float:
+        return _float
+    if kind is int:
+        return _int
+    if kind is bool:
+        return _bool
+    if kind is str:
+        return _str
+    if kind is dict or get_origin(kind) is dict:
+        return _map
+    if isinstance(kind, type) and issubclass(kind, Message):
+        return kind._from_map
+    if get_origin(kind) is tuple:
+        item = _parser(get_args(kind)[0])
+
+        def parse_tuple(value: Any, path: str) -> tuple[Any, ...]:
+            if type(value) is not list and type(value) is not tuple:
+                raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
+            if len(value) > _MAX_ITEMS:
+                raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+            return tuple(item(v, path) for v in value)
+
+        return parse_tuple
+    raise TypeError(f"unsupported message field type {kind!r}")
+
+
+def _nested_map(value: Message) -> dict[str, Any]:
+    return value._to_map()
+
+
+def _wire(kind: Any) -> Any:
+    """How a field goes on the wire: None for values msgpack packs as they are."""
+    if isinstance(kind, type) and issubclass(kind, Message):
+        return _nested_map
+    if get_origin(kind) is tuple:
+        item = get_args(kind)[0]
+        if isinstance(item, type) and issubclass(item, Message):
+            return lambda value: [m._to_map() for m in value]
+    return None
+
+
+class Message:
+    """Base of every message: a frozen dataclass with a KIND and typed fields."""
+
+    KIND: ClassVar[str] = ""
+    _fields: ClassVar[tuple[tuple[str, Any, Any], ...]]
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._fields = ()  # filled in by _finish once the dataclass exists
+
+    @classmethod
+    def _finish(cls) -> None:
+        hints = get_type_hints(cls)
+        cls._fields = tuple(
+            (f.name, _parser(hints[f.name]), _wire(hints[f.name])) for f in fields(cls)
+        )
+        # A generated _to_map: a dict display is several times faster than a loop over
+        # the fields, and sense frames are encoded for every robot at every step.
+        env: dict[str, Any] = {}
+        items = []
+        for name, _, wire in cls._fields:
+            if wire is None:
+                items.append(f"{name!r}: self.{name}")
+            else:
+                env[f"_w_{name}"] = wire
+                items.append(f"{name!r}: _w_{name}(self.{name})")
+        source = "def _to_map(self):\n    return {" + ", ".join(items) + "}\n"
+        exec(source, env)  # noqa: S102 - the source is built from field names only
+        cls._to_map = env["_to_map"]  # type: ignore[method-assign]
+
+    def check(self) -> None:
+        """Range checks beyond types; subclasses raise MessageError."""
+
+    def _to_map(self) -> dict[str, Any]:  # replaced per class by _finish
+        raise NotImplementedError
+
+    @classmethod
+    def _from_map(cls: type[M], obj: Any, path: str = "") -> M:
+        if type(obj) is not dict:
+            raise MessageError(f"{path or cls.KIND}: expected a map")
+        values = []
+        for name, parse, _ in cls._fields:
+            try:
+                raw = obj[name]
+            except KeyError:
+                raise MessageError(f"{path or cls.KIND}: missing field {name!r}") from None
+            values.append(parse(raw, f"{path}.{name}" if path else f"{cls.KIND}.{name}"))
+        if len(obj) != len(values) + (0 if path else 2):
+            known = {n for n, _, _ in cls._fields} | ({"_v", "_t"} if not path else set())
+            extra = sorted(str(k) for k in set(obj) - known)
+            raise MessageError(f"{path or cls.KIND}: unknown field {extra[0]!r}")
+        msg = cls(*values)
+        msg.check()
+        return msg
+
+    def encode(self) -> bytes:
+        out = self._to_map()
+        out["_v"] = SCHEMA_VERSION
+        out["_t"] = self.KIND
+        return msgpack.packb(out, use_bin_type=True)
+
+
+def message(cls: type[M]) -> type[M]:
+    """Class decorator: a slotted dataclass registered as a message kind.
+
+    Not frozen: a frozen dataclass's __init__ costs a setattr call per field, and
+    messages are built for every robot at every step. Treat them as values all the same.
+    """
+    dc = dataclass(slots=True)(cls)
+    dc._finish()
+    if dc.KIND:
+        MESSAGE_TYPES[dc.KIND] = dc
+    return dc
+
+
+MESSAGE_TYPES: dict[str, type[Message]] = {}
+
+
+def decode(cls: type[M], data: bytes | bytearray | memoryview) -> M:
+    """Decode and validate a payload of kind ``cls``; raise MessageError otherwise."""
+    try:
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0)
+    except Exception as exc:  # msgpack raises several unrelated types
+        raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
+    if type(obj) is not dict:
+        raise MessageError("payload is not a msgpack map")
+    if obj.get("_v") != SCHEMA_VERSION:
+        raise MessageError(f"schema version {obj.get('_v')!r}, expected {SCHEMA_VERSION}")
+    if obj.get("_t") != cls.KIND:
+        raise MessageError(f"message kind {obj.get('_t')!r}, expected {cls.KIND!r}")
+    return cls._from_map(obj)
+
+
+def decode_any(data: bytes) -> Message:
+    """Decode a payload of whatever registered kind it says it is."""
+    try:
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0)
+    except Exception as exc:
+        raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
+    kind = obj.get("_t") if type(obj) is dict else None
+    cls = MESSAGE_TYPES.get(kind) if type(kind) is str else None
+    if cls is None:
+        raise MessageError(f"unknown message kind {kind!r}")
+    return decode(cls, data)
+
+
+def _require(ok: bool, text: str) -> None:
+    if not ok:
+        raise MessageError(text)
+
+
+# ---- the messages ----------------------------------------------------------------------
+
+
+@message
+class Clock(Message):
+    KIND = "clock"
+    tick: int
+    time: float  # simulated s since the world started
+
+
+@message
+class WorldState(Message):
+    """The world's life cycle: ``running`` when stepping starts, ``ended`` at the end."""
+
+    KIND = "world_state"
+    state: str
+    tick: int
+    time: float
+    seed: int
+    dt: float
+    robots: tuple[str, ...]
+    clock: str  # "lockstep" or "realtime"
+    info: dict  # the world configuration, for recordings
+
+    def check(self) -> None:
+        _require(self.state in ("running", "ended"), f"unknown world state {self.state!r}")
+
+
+@message
+class Odometry(Message):
+    """Pose in the world (odom) frame and body velocity, REP 103."""
+
+    KIND = "odometry"
+    time: float
+    x: float  # m
+    y: float  # m
+    yaw: float  # rad, counter-clockwise from +x
+    v: float  # m/s, forward
+    w: float  # rad/s
+
+
+@message
+class SonarScan(Message):
+    KIND = "sonar"
+    time: float
+    ranges: tuple[float, ...]  # m, one per sonar in geometry order; max range = no echo
+
+    def check(self) -> None:
+        _require(all(r >= 0.0 for r in self.ranges), "sonar: negative range")
+
+
+@message
+class SonarPose(Message):
+    x: float  # m, on the body (base_link), x forward
+    y: float  # m, y left
+    yaw: float  # rad
+
+
+@message
+class SonarGeometry(Message):
+    """Answer to the geometry query: each sonar's pose on the body (Player's request)."""
+
+    KIND = "sonar_geometry"
+    poses: tuple[SonarPose, ...]
+    min_range: float
+    max_range: float
+    cone: float  # full opening angle, rad
+
+
+@message
+class Fiducial(Message):
+    """A detection: a marker (``station_R``, ``station_B``, ``task``) or a ``robot``."""
+
+    kind: str
+    id: int  # the marker's fiducial id; -1 for robots (no identity)
+    range: float  # m, from the robot's centre
+    bearing: float  # rad, in the robot frame
+
+    def check(self) -> None:
+        _require(self.range >= 0.0, "fiducial: negative range")
+
+
+@message
+class Fiducials(Message):
+    KIND = "fiducials"
+    time: float
+    detections: tuple[Fiducial, ...]
+
+
+@message
+class Power(Message):
+    """The level of each resource type in [0, 1], and whether it is being refilled."""
+
+    KIND = "power"
+    time: float
+    resources: tuple[str, ...]
+    levels: tuple[float, ...]
+    refilling: tuple[bool, ...]
+
+    def check(self) -> None:
+        _require(
+            len(self.levels) == len(self.resources) == len(self.refilling),
+            "power: resources, levels and refilling differ in length",
+        )
+        _require(all(0.0 <= x <= 1.0 for x in self.levels), "power: level outside [0, 1]")
+
+
+@message
+class TaskState(Message):
+    KIND = "task_state"
+    time: float
+    in_area: bool
+    working: bool  # in the area with the actuator on: earning points
+    points: float  # task points since the last restart
+
+
+@message
+class RobotStatus(Message):
+    KIND = "robot_status"
+    time: float
+    alive: bool
+    lifetime: float  # simulated s since the last restart
+    task_points: float  # since the last restart
+    deaths: int
+    total_task_points: float  # since the world started
+    x: float
+    y: float
+    yaw: float
+    levels: tuple[float, ...]
+    commanded: bool  # a command arrived within the watchdog period
+
+
+@message
+class RobotEvent(Message):
+    KIND = "robot_event"
+    time: float
+    event: str  # "death" or "restart"
+    deaths: int
+    lifetime: float  # of the life that ended (death) or 0 (restart)
+    task_points: float
+    x: float
+    y: float
+
+    def check(self) -> None:
+        _require(self.event in ("death", "restart"), f"unknown robot event {self.event!r}")
+
+
+@message
+class SenseFrame(Message):
+    """All of one robot's sensors for one tick: what the agent answers in lockstep."""
+
+    KIND = "sense"
+    tick: int
+    time: float
+    odom: Odometry
+    sonar: SonarScan
+    fiducials: Fiducials
+    power: Power
+    task: TaskState
+    lifetime: float
+    deaths: int
+
+
+@message
+class VelocityCommand(Message):
+    KIND = "cmd_vel"
+    tick: int  # the sense tick this answers; -1 outside lockstep
+    v: float  # m/s, clipped by the robot to its limits
+    w: float  # rad/s
+
+
+@message
+class TaskCommand(Message):
+    KIND = "cmd_task"
+    tick: int
+    on: bool
+
+
+@message
+class Telemetry(Message):
+    """An agent's learning state, for recorders and plots."""
+
+    KIND = "telemetry"
+    tick: int
+    time: float
+    mode: str
+    state: int  # 0..8, s_R * 3 + s_B
+    action: str
+    decision: bool  # this sample marks a decision (Q update and new action)
+    reward: float  # reward of the update at this decision, else 0
+    thresholds: tuple[float, ...]
+    expert: float
+    epsilon: float
+    updates: int
+    q: tuple[float, ...]  # the Q-table, row-major (9 states x 3 actions)
+    final: bool  # the last sample before the agent exits

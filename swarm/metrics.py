@@ -1,0 +1,141 @@
+"""What a run measured: robot status, agent telemetry and events, joined per simulated
+second, and written as ``metrics.csv`` and ``summary.json``."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarm.messages import RobotEvent, RobotStatus, Telemetry
+
+METRIC_COLUMNS = (
+    "time", "robot", "level_R", "level_B", "threshold_R", "threshold_B", "state", "action",
+    "lifetime", "performance", "total_task_points", "deaths", "x", "y", "yaw", "expert",
+    "epsilon", "q_updates", "commanded",
+)
+
+
+@dataclass
+class RobotRecord:
+    status: dict[int, RobotStatus] = field(default_factory=dict)  # by tick
+    telemetry: dict[int, Telemetry] = field(default_factory=dict)  # by tick, 1 Hz samples
+    decisions: list[Telemetry] = field(default_factory=list)
+    events: list[RobotEvent] = field(default_factory=list)
+    final_status: RobotStatus | None = None
+    final_telemetry: Telemetry | None = None
+
+
+class Metrics:
+    """Collects a run's samples; the same seed in lockstep collects the same numbers."""
+
+    def __init__(self, names: tuple[str, ...], dt: float) -> None:
+        self.names = names
+        self.dt = dt
+        self.robots: dict[str, RobotRecord] = {n: RobotRecord() for n in names}
+
+    def _tick(self, t: float) -> int:
+        return round(t / self.dt)
+
+    def add_status(self, robot: str, status: RobotStatus) -> None:
+        rec = self.robots.get(robot)
+        if rec is None:
+            return
+        rec.status[self._tick(status.time)] = status
+        if rec.final_status is None or status.time >= rec.final_status.time:
+            rec.final_status = status
+
+    def add_telemetry(self, robot: str, telemetry: Telemetry) -> None:
+        rec = self.robots.get(robot)
+        if rec is None:
+            return
+        if telemetry.decision:
+            rec.decisions.append(telemetry)
+        if telemetry.final or telemetry.tick % round(1 / self.dt) == 0:
+            rec.telemetry.setdefault(telemetry.tick, telemetry)
+        if rec.final_telemetry is None or telemetry.time >= rec.final_telemetry.time:
+            rec.final_telemetry = telemetry
+
+    def add_event(self, robot: str, event: RobotEvent) -> None:
+        rec = self.robots.get(robot)
+        if rec is not None:
+            rec.events.append(event)
+
+    @property
+    def sim_time(self) -> float:
+        times = [r.final_status.time for r in self.robots.values() if r.final_status]
+        return max(times, default=0.0)
+
+    def live_points(self) -> float:
+        return sum(r.final_status.total_task_points for r in self.robots.values() if r.final_status)
+
+    def live_deaths(self) -> int:
+        return sum(r.final_status.deaths for r in self.robots.values() if r.final_status)
+
+    # ---- tables --------------------------------------------------------------------------
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per robot per simulated second, in time then robot order."""
+        ticks = sorted({t for r in self.robots.values() for t in r.status})
+        out = []
+        for tick in ticks:
+            for name in self.names:
+                rec = self.robots[name]
+                st = rec.status.get(tick)
+                if st is None:
+                    continue
+                tel = rec.telemetry.get(tick)
+                out.append({
+                    "time": round(st.time, 6), "robot": name,
+                    "level_R": st.levels[0], "level_B": st.levels[1],
+                    "threshold_R": tel.thresholds[0] if tel else "",
+                    "threshold_B": tel.thresholds[1] if tel else "",
+                    "state": tel.state if tel else "", "action": tel.action if tel else "",
+                    "lifetime": round(st.lifetime, 6), "performance": round(st.task_points, 6),
+                    "total_task_points": round(st.total_task_points, 6), "deaths": st.deaths,
+                    "x": st.x, "y": st.y, "yaw": st.yaw,
+                    "expert": tel.expert if tel else "", "epsilon": tel.epsilon if tel else "",
+                    "q_updates": tel.updates if tel else "", "commanded": int(st.commanded),
+                })
+        return out
+
+    def robot_summary(self, name: str) -> dict[str, Any]:
+        rec = self.robots[name]
+        st = rec.final_status
+        tel = rec.final_telemetry
+        lives = [e.lifetime for e in rec.events if e.event == "death"]
+        if st is not None:
+            lives.append(st.lifetime)  # the life still running at the end, censored
+        return {
+            "name": name,
+            "task_points": round(st.total_task_points, 6) if st else 0.0,
+            "deaths": st.deaths if st else 0,
+            "mean_lifetime_s": round(sum(lives) / len(lives), 6) if lives else 0.0,
+            "thresholds": list(tel.thresholds) if tel else None,
+            "final_levels": list(st.levels) if st else None,
+            "decisions": len(rec.decisions),
+            "q_updates": tel.updates if tel else 0,
+        }
+
+
+def write_metrics_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=METRIC_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    def clean(value: Any) -> Any:
+        if isinstance(value, float) and not math.isfinite(value):
+            return None
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, list | tuple):
+            return [clean(v) for v in value]
+        return value
+
+    path.write_text(json.dumps(clean(summary), indent=2) + "\n")

@@ -1,0 +1,354 @@
+"""``swarm run``: a simulator process and one agent process per robot on loopback, watched
+by a monitor in this process that shows progress and writes the run's data and pictures.
+
+The children are separate OS processes that meet only over Zenoh; this module starts
+them as ``python -m swarm sim|agent`` and never imports either side. Each child runs in
+its own session (a terminal's Ctrl-C reaches only this process, which then stops the
+world in order) and dies with this process if this process is killed.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from swarm import __version__
+from swarm.config import SwarmConfig, config_to_dict
+from swarm.drops import DropCounter
+from swarm.keys import WorldKeys
+from swarm.messages import MessageError, RobotEvent, RobotStatus, Telemetry, WorldState, decode
+from swarm.metrics import Metrics, write_metrics_csv, write_summary
+from swarm.transport import (
+    Endpoints,
+    Inbox,
+    declare_liveliness_watch,
+    free_port,
+    loopback_endpoint,
+    open_session,
+)
+
+log = logging.getLogger("swarm.run")
+
+START_TIMEOUT_S = 60.0
+END_TIMEOUT_S = 15.0
+OBSERVER = "monitor"
+
+
+class RunError(RuntimeError):
+    """The run could not start or its simulator failed."""
+
+
+@dataclass
+class RunOptions:
+    robots: int = 3
+    mode: str = "rl"
+    duration: float = 7200.0
+    seed: int = 1
+    out: Path = Path("runs/latest")
+    rtf: float | None = None  # None: lockstep, as fast as the agents allow
+    world: str = "paper"
+    world_id: str = "run"
+    progress: bool = True
+    plots: bool = True
+    extra_sim_args: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Child:
+    name: str
+    process: subprocess.Popen[bytes]
+    log_path: Path
+
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+
+def child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["SWARM_DIE_WITH_PARENT"] = "1"
+    env.setdefault("PYTHONUNBUFFERED", "1")
+    return env
+
+
+def start_child(name: str, args: list[str], logs: Path) -> Child:
+    logs.mkdir(parents=True, exist_ok=True)
+    path = logs / f"{name}.log"
+    with path.open("wb") as fh:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "swarm", *args],
+            stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            start_new_session=True, env=child_env(),
+        )
+    return Child(name, proc, path)
+
+
+def stop_children(children: list[Child], grace_s: float = END_TIMEOUT_S) -> None:
+    """SIGTERM, then SIGKILL whatever is still there after ``grace_s``; reap them all."""
+    for child in children:
+        if child.alive():
+            child.process.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + grace_s
+    for child in children:
+        try:
+            child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            log.warning("%s did not stop in %.0f s; killing it", child.name, grace_s)
+            child.process.kill()
+            child.process.wait()
+
+
+class SwarmRun:
+    def __init__(self, cfg: SwarmConfig, options: RunOptions) -> None:
+        self.cfg = cfg
+        self.options = options
+        self.keys = WorldKeys(options.world_id)
+        self.names = cfg.world.names()
+        self.metrics = Metrics(self.names, cfg.world.dt)
+        self.inbox = Inbox()
+        self.drops = DropCounter(log)
+        self.children: list[Child] = []
+        self.stop_requested = False
+        self.ended = False
+        self.started_wall: float | None = None
+        self.ended_wall: float | None = None
+        self.live_agents: set[str] = set()
+        self.sim_live = False
+
+    # ---- signals --------------------------------------------------------------------------
+
+    def request_stop(self, *_: Any) -> None:
+        if self.stop_requested:  # a second Ctrl-C: no more patience
+            for child in self.children:
+                if child.alive():
+                    child.process.kill()
+        self.stop_requested = True
+        self.inbox.wake("stop")
+
+    # ---- children -------------------------------------------------------------------------
+
+    def _common_args(self) -> list[str]:
+        o = self.options
+        return ["--world", o.world, "--robots", str(o.robots), "--seed", str(o.seed),
+                "--world-id", o.world_id]
+
+    def _start_sim(self, endpoint: str) -> Child:
+        o = self.options
+        args = ["sim", *self._common_args(), "--duration", str(o.duration),
+                "--listen", endpoint, "--observer", OBSERVER]
+        args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
+        args += o.extra_sim_args
+        return start_child("sim", args, o.out / "logs")
+
+    def _start_agent(self, name: str, endpoint: str) -> Child:
+        o = self.options
+        args = ["agent", "--robot", name, "--mode", o.mode, *self._common_args(),
+                "--connect", endpoint]
+        return start_child(name, args, o.out / "logs")
+
+    # ---- the run --------------------------------------------------------------------------
+
+    def run(self) -> dict[str, Any]:
+        o = self.options
+        o.out.mkdir(parents=True, exist_ok=True)
+        endpoint = loopback_endpoint(free_port())
+        wall0 = time.monotonic()
+        sim = self._start_sim(endpoint)
+        self.children.append(sim)
+        session = open_session(Endpoints(connect=(endpoint,)))
+        declared: list[Any] = []
+        progress = None
+        try:
+            k = self.keys
+            for key, tag in ((k.all_status, "status"), (k.all_events, "event"),
+                             (k.all_telemetry, "telemetry"), (k.world_state, "world")):
+                declared.append(session.declare_subscriber(key, self.inbox.callback(tag)))
+            declared.append(declare_liveliness_watch(session, k.alive_sim, self.inbox, "sim"))
+            declared.append(declare_liveliness_watch(session, k.alive_agents, self.inbox, "agent"))
+            self._wait(lambda: self.sim_live, "the simulator to start", [sim])
+            for name in self.names:
+                self.children.append(self._start_agent(name, endpoint))
+            self._wait(lambda: self.live_agents >= set(self.names), "every agent to start",
+                       self.children)
+            # Every agent is linked to us: now the simulator may start stepping.
+            declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
+            progress = _Progress(o.duration) if o.progress else None
+            self._follow(sim, progress)
+        finally:
+            if progress is not None:
+                progress.close()
+            stop_children(self.children)
+            for entity in reversed(declared):
+                entity.undeclare()
+            session.close()
+        wall_total = time.monotonic() - wall0
+        return self._finish(wall_total)
+
+    def _wait(self, ready: Any, what: str, watch: list[Child]) -> None:
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not ready():
+            if self.stop_requested:
+                raise RunError(f"stopped while waiting for {what}")
+            for child in watch:
+                if not child.alive():
+                    raise RunError(
+                        f"{child.name} exited with code {child.process.returncode} while "
+                        f"waiting for {what}; see {child.log_path}\n{_tail(child.log_path)}"
+                    )
+            if time.monotonic() > deadline:
+                raise RunError(f"timed out after {START_TIMEOUT_S:.0f} s waiting for {what}")
+            item = self.inbox.get(timeout=0.2)
+            if item is not None:
+                self._handle(item)
+
+    def _follow(self, sim: Child, progress: _Progress | None) -> None:
+        """Take samples until the world ends; on a signal, ask the simulator to end it."""
+        term_sent_at: float | None = None
+        while not self.ended:
+            if self.stop_requested and term_sent_at is None:
+                log.warning("stopping: asking the simulator to end the world")
+                if sim.alive():
+                    sim.process.send_signal(signal.SIGTERM)
+                term_sent_at = time.monotonic()
+            if term_sent_at is not None and time.monotonic() - term_sent_at > END_TIMEOUT_S:
+                log.error("the world did not end in %.0f s after the stop", END_TIMEOUT_S)
+                return
+            if not sim.alive() and not self.ended:
+                self._drain_for(0.5)
+                if not self.ended:
+                    raise RunError(f"the simulator exited with code {sim.process.returncode}; "
+                                   f"see {sim.log_path}\n{_tail(sim.log_path)}")
+                break
+            item = self.inbox.get(timeout=0.25)
+            if item is not None:
+                self._handle(item)
+            if progress is not None:
+                progress.update(self.metrics)
+        # After the end: the agents send a last telemetry sample, then exit.
+        deadline = time.monotonic() + END_TIMEOUT_S
+        agents = [c for c in self.children if c.name != "sim"]
+        while time.monotonic() < deadline:
+            waiting = [c for c in agents if c.alive()]
+            if not waiting:
+                break
+            item = self.inbox.get(timeout=0.1)
+            if item is not None:
+                self._handle(item)
+        self._drain_for(0.2)
+
+    def _drain_for(self, seconds: float) -> None:
+        """Take what is already on its way (samples of processes that just exited)."""
+        deadline = time.monotonic() + seconds
+        while (left := deadline - time.monotonic()) > 0:
+            item = self.inbox.get(timeout=left)
+            if item is None:
+                break
+            self._handle(item)
+
+    def _handle(self, item: Any) -> None:
+        tag = item.tag
+        if tag == "wake" or tag == "stop":
+            return
+        name = self.keys.robot_of(item.key)
+        try:
+            if tag == "status" and name:
+                self.metrics.add_status(name, decode(RobotStatus, item.payload))
+            elif tag == "telemetry" and name:
+                self.metrics.add_telemetry(name, decode(Telemetry, item.payload))
+            elif tag == "event" and name:
+                self.metrics.add_event(name, decode(RobotEvent, item.payload))
+            elif tag == "world":
+                state = decode(WorldState, item.payload)
+                if state.state == "running":
+                    self.started_wall = time.monotonic()
+                elif state.state == "ended":
+                    self.ended_wall = time.monotonic()
+                    self.ended = True
+            elif tag == "sim":
+                self.sim_live = item.alive
+            elif tag == "agent" and name:
+                if item.alive:
+                    self.live_agents.add(name)
+                else:
+                    self.live_agents.discard(name)
+        except MessageError as exc:
+            self.drops.drop("invalid", item.key, str(exc))
+
+    # ---- results --------------------------------------------------------------------------
+
+    def _finish(self, wall_total: float) -> dict[str, Any]:
+        o = self.options
+        sim_time = self.metrics.sim_time
+        wall = (
+            (self.ended_wall or time.monotonic()) - self.started_wall
+            if self.started_wall is not None else wall_total
+        )
+        summary = {
+            "version": __version__,
+            "duration_s": round(sim_time, 6),
+            "requested_duration_s": o.duration,
+            "completed": self.ended and abs(sim_time - o.duration) < 1e-6,
+            "wall_s": round(wall, 3),
+            "wall_total_s": round(wall_total, 3),
+            "real_time_factor": round(sim_time / wall, 2) if wall > 0 else None,
+            "seed": o.seed,
+            "mode": o.mode,
+            "clock": "lockstep" if o.rtf is None else f"realtime x{o.rtf}",
+            "world": o.world,
+            "robots": [self.metrics.robot_summary(n) for n in self.names],
+            "totals": {
+                "task_points": round(self.metrics.live_points(), 6),
+                "deaths": self.metrics.live_deaths(),
+            },
+            "dropped_samples": self.drops.as_dict(),
+            "config": config_to_dict(self.cfg),
+        }
+        rows = self.metrics.rows()
+        write_metrics_csv(o.out / "metrics.csv", rows)
+        write_summary(o.out / "summary.json", summary)
+        if o.plots and rows:
+            from swarm.plots import plot_run
+
+            plot_run(o.out, rows, self.cfg.world)
+        return summary
+
+
+class _Progress:
+    """A progress bar in simulated time with the live task points and deaths."""
+
+    def __init__(self, duration: float) -> None:
+        from rich.progress import (
+            BarColumn,
+            Progress,
+            TextColumn,
+            TimeElapsedColumn,
+            TimeRemainingColumn,
+        )
+
+        self._progress = Progress(
+            TextColumn("[bold]sim"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
+            TextColumn("points {task.fields[points]:.0f}"), TextColumn("deaths {task.fields[deaths]}"),
+            TimeElapsedColumn(), TimeRemainingColumn(), transient=False,
+        )
+        self._task = self._progress.add_task("sim", total=duration, points=0.0, deaths=0)
+        self._progress.start()
+
+    def update(self, metrics: Metrics) -> None:
+        self._progress.update(self._task, completed=metrics.sim_time,
+                              points=metrics.live_points(), deaths=metrics.live_deaths())
+
+    def close(self) -> None:
+        self._progress.stop()
+
+
+def _tail(path: Path, lines: int = 15) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""

@@ -1,0 +1,152 @@
+"""Opening Zenoh sessions, and the inbox that turns Zenoh callbacks into one blocking queue.
+
+The rest of the code receives a ready session. Defaults are embedded and loopback-only:
+peer mode, multicast scouting off, listening on ``tcp/127.0.0.1:0`` (a free port).
+A Zenoh json5 file (``--zenoh-config``) replaces the defaults, endpoints given on the
+command line are added to it.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import socket
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import zenoh
+
+LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
+
+
+class TransportError(RuntimeError):
+    """A Zenoh session could not be configured or opened."""
+
+
+@dataclass(frozen=True)
+class Endpoints:
+    """Where a process listens and what it connects to."""
+
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    mode: str = "peer"
+    config_file: Path | None = None
+    lease_ms: int | None = None
+
+    @classmethod
+    def from_options(
+        cls,
+        listen: Sequence[str] | None = None,
+        connect: Sequence[str] | None = None,
+        mode: str = "peer",
+        config_file: Path | None = None,
+    ) -> Endpoints:
+        return cls(tuple(listen or ()), tuple(connect or ()), mode, config_file)
+
+
+def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
+    """A zenoh.Config for these endpoints; loopback-only unless a file says otherwise."""
+    if endpoints.mode not in ("peer", "client", "router"):
+        raise TransportError(f"unknown Zenoh mode {endpoints.mode!r}: peer, client or router")
+    for ep in (*endpoints.listen, *endpoints.connect):
+        if "/" not in ep:
+            raise TransportError(f"endpoint {ep!r} is not of the form tcp/HOST:PORT")
+    if endpoints.config_file is not None:
+        path = Path(endpoints.config_file)
+        if not path.is_file():
+            raise TransportError(f"no Zenoh configuration file {str(path)!r}")
+        try:
+            cfg = zenoh.Config.from_file(str(path))
+        except Exception as exc:  # zenoh raises its own ZError
+            raise TransportError(f"{path}: not a valid Zenoh configuration: {exc}") from None
+        if endpoints.listen:
+            cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
+        if endpoints.connect:
+            cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+        return cfg
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", json.dumps(endpoints.mode))
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    listen = list(endpoints.listen)
+    if not listen and endpoints.mode != "client":
+        listen = [LOOPBACK_LISTEN]
+    cfg.insert_json5("listen/endpoints", json.dumps(listen))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+    if endpoints.connect and endpoints.mode == "client":
+        # A client opened before its router exists waits for it instead of failing.
+        cfg.insert_json5("connect/timeout_ms", "10000")
+    if endpoints.lease_ms is not None:
+        cfg.insert_json5("transport/link/tx/lease", str(int(endpoints.lease_ms)))
+    return cfg
+
+
+def open_session(endpoints: Endpoints) -> zenoh.Session:
+    """Open a Zenoh session; raise TransportError with the reason if it cannot open."""
+    cfg = zenoh_config(endpoints)
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:
+        raise TransportError(f"cannot open a Zenoh session: {exc}") from None
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/127.0.0.1:{port}"
+
+
+class Inbound(NamedTuple):
+    """One item of an inbox: where it came from and its bytes."""
+
+    tag: str
+    key: str
+    payload: bytes
+    alive: bool  # False for a liveliness DELETE (or a sample DELETE)
+
+
+class Inbox:
+    """One blocking queue fed by any number of Zenoh subscriptions.
+
+    Zenoh runs callbacks on its own threads; they only enqueue. The owner's thread takes
+    items with :meth:`get`, which blocks without polling and can be woken by :meth:`wake`
+    (for a signal or a stop request).
+    """
+
+    def __init__(self) -> None:
+        self._queue: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
+
+    def callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
+        put = self._queue.put
+        delete = zenoh.SampleKind.DELETE
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            put(
+                Inbound(
+                    tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind != delete
+                )
+            )
+
+        return on_sample
+
+    def wake(self, tag: str = "wake") -> None:
+        self._queue.put(Inbound(tag, "", b"", True))
+
+    def get(self, timeout: float | None = None) -> Inbound | None:
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+
+def declare_liveliness_watch(
+    session: zenoh.Session, pattern: str, inbox: Inbox, tag: str
+) -> Any:
+    """Watch liveliness tokens matching ``pattern``; live ones are replayed at once."""
+    return session.liveliness().declare_subscriber(pattern, inbox.callback(tag), history=True)
