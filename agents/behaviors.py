@@ -50,11 +50,16 @@ def steer(
     sonars: Sonars,
     detections: Sequence[Fiducial],
     cfg: BehaviorConfig,
-    max_v: float,
-    max_w: float,
+    stop_range: float = 0.0,
 ) -> tuple[float, float]:
     """(v, w) down the potential field: attraction to ``goal``, repulsion from echoes and
-    robots. Repulsion fades near the goal, since the goal markers stand on walls."""
+    robots. Repulsion fades near the goal, since the goal markers stand on walls.
+
+    The speed is planned to stop ``stop_range`` from the goal with ``cfg.brake_accel``.
+    A Pioneer needs about 0.27 m of room to turn on the spot: when the way lies behind it
+    and something is close in front, it backs up while it turns.
+    """
+    max_v, max_w = cfg.max_v, cfg.max_w
     fx = fy = 0.0
     goal_range = math.inf
     if goal is not None:
@@ -78,8 +83,12 @@ def steer(
         return 0.0, 0.0
     heading = math.atan2(fy, fx)
     w = max(-max_w, min(max_w, cfg.turn_gain * heading))
-    slow = min(1.0, goal_range / cfg.arrive_slowdown) if goal is not None else 1.0
-    v = max_v * max(0.0, math.cos(heading)) * max(0.2, slow)
     if abs(heading) > math.pi / 2:
-        v = 0.0
+        blocked = any(
+            r < cfg.front_clearance for r, c in zip(ranges, sonars.cos) if c > 0.5
+        )
+        return (-cfg.backup_speed if blocked else 0.0), w
+    v = max_v * math.cos(heading)
+    if goal is not None:
+        v = min(v, math.sqrt(2.0 * cfg.brake_accel * max(0.0, goal_range - stop_range)))
     return v, w

@@ -88,6 +88,8 @@ class AgentCore:
         self.actuator = False
         self.last_reward = 0.0
         self.last_frame: SenseFrame | None = None
+        # Per resource: it has been below its threshold since its last completed refuel.
+        self.needs_turnaround = [False, False]
 
     # ---- decisions -----------------------------------------------------------------------
 
@@ -109,20 +111,30 @@ class AgentCore:
         return False
 
     def _track_step(self, frame: SenseFrame) -> None:
-        """Count this step for the reward of the running action."""
-        prev = self.last_frame
-        below = any(x < t for x, t in zip(frame.power.levels, self.thresholds))
+        """Count this step for the reward of the running action.
+
+        A refuel counts as completed (c_t) when it "turned a resource around": the level had
+        fallen below its threshold and a refill brought it back to full_level. Topping up a
+        level that never ran low earns nothing, or an agent could farm c_t by stepping on
+        and off a station.
+        """
+        levels = frame.power.levels
+        below = False
+        full = self.cfg.learning.full_level
+        for k, (x, t) in enumerate(zip(levels, self.thresholds)):
+            if x < t:
+                below = True
+                self.needs_turnaround[k] = True
+            elif x >= full and self.needs_turnaround[k] and frame.power.refilling[k]:
+                self.needs_turnaround[k] = False
+                self.counter.refuel_completed = True
         self.counter.add_step(frame.task.working, below)
-        if prev is not None and frame.deaths == prev.deaths:
-            full = self.cfg.learning.full_level
-            for k, (before, now) in enumerate(zip(prev.power.levels, frame.power.levels)):
-                if before < full <= now and (frame.power.refilling[k] or prev.power.refilling[k]):
-                    self.counter.refuel_completed = True
 
     def on_sense(self, frame: SenseFrame) -> AgentOutput:
         died = frame.deaths > self.deaths
         if died:
             self.deaths = frame.deaths
+            self.needs_turnaround = [False, False]
             self.exchange.on_death(self, frame)
         self.exchange.on_frame(self, frame)
         full = self.cfg.learning.full_level
@@ -173,12 +185,14 @@ class AgentCore:
                 return 0.0, 0.0, False  # on the station: stand and fill up
             goal = nearest(detections, kind)
             actuator = False
+            stop_range = b.station_stop_range
         else:
             goal = nearest(detections, "task")
             actuator = True
+            stop_range = b.settle_range
             if frame.task.in_area and (goal is None or goal.range <= b.settle_range):
                 return 0.0, 0.0, True
-        v, w = steer(goal, frame.sonar.ranges, self.sonars, detections, b, b.max_v, b.max_w)
+        v, w = steer(goal, frame.sonar.ranges, self.sonars, detections, b, stop_range)
         return v, w, actuator
 
     # ---- telemetry -----------------------------------------------------------------------

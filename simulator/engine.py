@@ -37,7 +37,8 @@ GRAVITY = 9.81
 TRACTION_MU = 0.5  # wheel-floor friction coefficient
 SUBSTEPS = 2
 RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
-WALL_CLEARANCE = 0.35  # a spawn point keeps this far from the walls
+WALL_CLEARANCE = 0.35
+CORNER_RADIUS = 0.08  # a spawn point keeps this far from the walls
 
 
 @dataclass
@@ -120,7 +121,10 @@ class Engine:
         self.controls: list[pymunk.Body] = []
         for i in range(len(self.names)):
             body = pymunk.Body(m.mass, pymunk.moment_for_box(m.mass, (m.length, m.width)))
-            shape = pymunk.Poly.create_box(body, (m.length, m.width))
+            # A rounded box: the Pioneer's body is rounded at the corners, which is what
+            # lets it turn on the spot close to a wall (its swing radius is 0.267 m).
+            r = CORNER_RADIUS
+            shape = pymunk.Poly.create_box(body, (m.length - 2 * r, m.width - 2 * r), r)
             shape.friction = 0.3
             shape.elasticity = 0.0
             shape.filter = pymunk.ShapeFilter(group=i + 1)

@@ -138,10 +138,13 @@ class BehaviorConfig:
     repel_distance: float = 0.7  # sonar echoes closer than this repel
     robot_repel_distance: float = 1.0
     turn_gain: float = 2.0
-    arrive_slowdown: float = 0.6  # start slowing this far from the goal marker
     max_v: float = 0.5  # what the agent asks for at most; the robot clips to its limits
     max_w: float = math.radians(90.0)
+    brake_accel: float = 0.25  # plan to stop at the goal with this deceleration, m/s^2
     settle_range: float = 0.45  # in the task area, stop this close to its marker
+    station_stop_range: float = 0.3  # aim to stop this close to a station's marker
+    backup_speed: float = 0.15  # reverse when the way is behind and the front is blocked
+    front_clearance: float = 0.3  # a front sonar closer than this blocks turning on the spot
 
 
 @dataclass(frozen=True)
