@@ -84,9 +84,7 @@ def steer(
     heading = math.atan2(fy, fx)
     w = max(-max_w, min(max_w, cfg.turn_gain * heading))
     if abs(heading) > math.pi / 2:
-        blocked = any(
-            r < cfg.front_clearance for r, c in zip(ranges, sonars.cos) if c > 0.5
-        )
+        blocked = any(r < cfg.front_clearance for r, c in zip(ranges, sonars.cos) if c > 0.5)
         return (-cfg.backup_speed if blocked else 0.0), w
     v = max_v * math.cos(heading)
     if goal is not None:

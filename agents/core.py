@@ -200,9 +200,17 @@ class AgentCore:
     def telemetry(self, frame: SenseFrame, decision: bool, final: bool = False) -> Telemetry:
         state = state_index(frame.power.levels, self.thresholds, self.cfg.learning.full_level)
         return Telemetry(
-            frame.tick, frame.time, self.mode, state,
+            frame.tick,
+            frame.time,
+            self.mode,
+            state,
             ACTIONS[self.action] if self.action is not None else "",
-            decision, self.last_reward if decision else 0.0, tuple(self.thresholds),
-            self.expert.value, self.learner.epsilon if self.mode != "random" else 1.0,
-            self.learner.updates, self.learner.flat(), final,
+            decision,
+            self.last_reward if decision else 0.0,
+            tuple(self.thresholds),
+            self.expert.value,
+            self.learner.epsilon if self.mode != "random" else 1.0,
+            self.learner.updates,
+            self.learner.flat(),
+            final,
         )

@@ -87,11 +87,17 @@ class AgentProcess:
         if geometry is None:
             return 0
         self.core = core = AgentCore(
-            self.cfg, self.options.mode, self.options.seed, rk.name,
-            Sonars.from_geometry(geometry), ticks_per_second=round(1 / self.cfg.world.dt),
+            self.cfg,
+            self.options.mode,
+            self.options.seed,
+            rk.name,
+            Sonars.from_geometry(geometry),
+            ticks_per_second=round(1 / self.cfg.world.dt),
         )
         declared.append(session.liveliness().declare_token(rk.alive_agent))
-        log.info("agent for %s is live (mode %s, seed %d)", rk.name, self.options.mode, self.options.seed)
+        log.info(
+            "agent for %s is live (mode %s, seed %d)", rk.name, self.options.mode, self.options.seed
+        )
 
         sim_seen = True
         while not self.stop_requested:

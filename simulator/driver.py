@@ -126,7 +126,10 @@ class SimDriver:
             self._world_state(session, "ended")
             log.info(
                 "world %s ended at t=%.1f s (tick %d); drops: %s",
-                self.keys.world, self.engine.time, self.engine.tick, self.drops.as_dict() or 0,
+                self.keys.world,
+                self.engine.time,
+                self.engine.tick,
+                self.drops.as_dict() or 0,
             )
             return 0
         finally:
@@ -136,7 +139,9 @@ class SimDriver:
                 entity.undeclare()
             session.close()
 
-    def _declare(self, session: zenoh.Session, declared: list[Any], faces: list[_RobotFace]) -> None:
+    def _declare(
+        self, session: zenoh.Session, declared: list[Any], faces: list[_RobotFace]
+    ) -> None:
         keys = self.keys
         self.session = session
         self.clock_pub = session.declare_publisher(keys.clock)
@@ -148,7 +153,9 @@ class SimDriver:
         declared.append(self.clock_pub)
         declared.append(self.clock_pub.declare_matching_listener(on_clock_match))
         declared.append(
-            session.declare_publisher(keys.world_state, congestion_control=zenoh.CongestionControl.BLOCK)
+            session.declare_publisher(
+                keys.world_state, congestion_control=zenoh.CongestionControl.BLOCK
+            )
         )
         self.world_pub = declared[-1]
         declared.append(session.declare_subscriber(keys.all_commands, self.inbox.callback("cmd")))
@@ -156,7 +163,9 @@ class SimDriver:
         for name in self.engine.names:
             rk = keys.robot(name)
             faces.append(_RobotFace(session, rk))
-            declared.append(session.declare_queryable(rk.sonar_geometry, _answer(rk.sonar_geometry, geometry)))
+            declared.append(
+                session.declare_queryable(rk.sonar_geometry, _answer(rk.sonar_geometry, geometry))
+            )
         declared.append(declare_liveliness_watch(session, keys.alive_agents, self.inbox, "agent"))
         declared.append(
             declare_liveliness_watch(session, keys.alive_observers, self.inbox, "observer")
@@ -169,7 +178,12 @@ class SimDriver:
     def _world_state(self, session: zenoh.Session, state: str) -> None:
         e = self.engine
         msg = WorldState(
-            state, e.tick, e.time, self.options.seed, self.cfg.world.dt, e.names,
+            state,
+            e.tick,
+            e.time,
+            self.options.seed,
+            self.cfg.world.dt,
+            e.names,
             "lockstep" if self.options.rtf is None else "realtime",
             {"world": config_to_dict(self.cfg.world), "duration": self.options.duration},
         )
@@ -253,7 +267,12 @@ class SimDriver:
         for i, event in self.engine.step():
             self.faces[i].event.put(event.encode())
             if event.event == "death":
-                log.info("%s died at t=%.1f s after %.1f s", self.engine.names[i], event.time, event.lifetime)
+                log.info(
+                    "%s died at t=%.1f s after %.1f s",
+                    self.engine.names[i],
+                    event.time,
+                    event.lifetime,
+                )
 
     def _done(self) -> bool:
         if self.stop_requested:
@@ -290,7 +309,9 @@ class SimDriver:
                 item = self.inbox.get(timeout=WAIT_LOG_PERIOD_S)
                 if item is None:
                     waited += WAIT_LOG_PERIOD_S
-                    log.info("tick %d: waiting %.0f s for %s", self.engine.tick, waited, sorted(awaited))
+                    log.info(
+                        "tick %d: waiting %.0f s for %s", self.engine.tick, waited, sorted(awaited)
+                    )
                     continue
                 answered = self._handle(item)
                 if answered is not None:

@@ -89,7 +89,9 @@ class Engine:
         pps = cfg.task_area.points_per_s * cfg.dt
         self.lives = [Life(cfg.dt, pps) for _ in range(n)]
         self.last_step = ResourceStep(
-            np.zeros((n, len(RESOURCE_TYPES)), bool), np.zeros(n, bool), np.zeros(n, bool),
+            np.zeros((n, len(RESOURCE_TYPES)), bool),
+            np.zeros(n, bool),
+            np.zeros(n, bool),
             np.zeros(n, bool),
         )
         self._build_space()
@@ -203,8 +205,9 @@ class Engine:
     def step(self) -> list[tuple[int, RobotEvent]]:
         """Advance one step; return the death and restart events it caused."""
         dt = self.cfg.dt
-        self.motor = motor_step(self.model, self.motor, self.target, self.last_command,
-                                self.time, dt)
+        self.motor = motor_step(
+            self.model, self.motor, self.target, self.last_command, self.time, dt
+        )
         sub = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
             for i, body in enumerate(self.bodies):
@@ -259,20 +262,38 @@ class Engine:
         all_segs = np.concatenate([self.arena.walls, segs]) if n else self.arena.walls
         owners = np.concatenate([np.full(len(self.arena.walls), -1), seg_owner])
         sonar = sonar_ranges(
-            self.pos, self.yaw, self.sonar_pose, math.radians(m.sonar_cone_deg), RAYS_PER_CONE,
-            all_segs, owners, m.sonar_min, m.sonar_max,
+            self.pos,
+            self.yaw,
+            self.sonar_pose,
+            math.radians(m.sonar_cone_deg),
+            RAYS_PER_CONE,
+            all_segs,
+            owners,
+            m.sonar_min,
+            m.sonar_max,
         )
         mr, mb = range_bearing(self.pos, self.yaw, self.arena.marker_xy)
         rr, rb = range_bearing(self.pos, self.yaw, self.pos)
-        obs = {"sonar": sonar, "marker_range": mr, "marker_bearing": mb,
-               "robot_range": rr, "robot_bearing": rb}
+        obs = {
+            "sonar": sonar,
+            "marker_range": mr,
+            "marker_bearing": mb,
+            "robot_range": rr,
+            "robot_bearing": rb,
+        }
         self._observation = (self.tick, obs)
         return obs
 
     def odometry(self, i: int) -> Odometry:
         yaw = (float(self.yaw[i]) + math.pi) % (2 * math.pi) - math.pi
-        return Odometry(self.time, float(self.pos[i, 0]), float(self.pos[i, 1]), yaw,
-                        float(self.motor[i, 0]), float(self.motor[i, 1]))
+        return Odometry(
+            self.time,
+            float(self.pos[i, 0]),
+            float(self.pos[i, 1]),
+            yaw,
+            float(self.motor[i, 0]),
+            float(self.motor[i, 1]),
+        )
 
     def sonar(self, i: int) -> SonarScan:
         return SonarScan(self.time, tuple(self.observe()["sonar"][i].tolist()))
@@ -305,17 +326,32 @@ class Engine:
     def sense(self, i: int) -> SenseFrame:
         life = self.lives[i]
         return SenseFrame(
-            self.tick, self.time, self.odometry(i), self.sonar(i), self.fiducials(i),
-            self.power(i), self.task_state(i), life.lifetime, life.deaths,
+            self.tick,
+            self.time,
+            self.odometry(i),
+            self.sonar(i),
+            self.fiducials(i),
+            self.power(i),
+            self.task_state(i),
+            life.lifetime,
+            life.deaths,
         )
 
     def status(self, i: int) -> RobotStatus:
         life = self.lives[i]
         commanded = (self.time - self.last_command[i]) <= self.model.watchdog_s + 1e-9
         return RobotStatus(
-            self.time, True, life.lifetime, life.points, life.deaths, life.total_points,
-            float(self.pos[i, 0]), float(self.pos[i, 1]), float(self.yaw[i]),
-            tuple(self.resources.levels[i].tolist()), bool(commanded),
+            self.time,
+            True,
+            life.lifetime,
+            life.points,
+            life.deaths,
+            life.total_points,
+            float(self.pos[i, 0]),
+            float(self.pos[i, 1]),
+            float(self.yaw[i]),
+            tuple(self.resources.levels[i].tolist()),
+            bool(commanded),
         )
 
     def sonar_geometry(self) -> SonarGeometry:

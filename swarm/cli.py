@@ -27,7 +27,9 @@ app = typer.Typer(
     help="zenoh-swarm: cooperatively learning robots (Richert et al. 2006) over Eclipse Zenoh.",
 )
 
-WorldOpt = Annotated[str, typer.Option("--world", help="Built-in world name (paper) or a TOML file.")]
+WorldOpt = Annotated[
+    str, typer.Option("--world", help="Built-in world name (paper) or a TOML file.")
+]
 RobotsOpt = Annotated[
     int | None, typer.Option("--robots", min=0, help="Number of robots (default: the world's).")
 ]
@@ -37,14 +39,18 @@ WorldIdOpt = Annotated[
 ]
 ListenOpt = Annotated[
     list[str] | None,
-    typer.Option("--listen", help="Zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:0."),
+    typer.Option(
+        "--listen", help="Zenoh endpoint to listen on (repeatable). Default tcp/127.0.0.1:0."
+    ),
 ]
 ConnectOpt = Annotated[
     list[str] | None, typer.Option("--connect", help="Zenoh endpoint to connect to (repeatable).")
 ]
 ZenohConfigOpt = Annotated[
     Path | None,
-    typer.Option("--zenoh-config", help="A Zenoh json5 configuration file (replaces the defaults)."),
+    typer.Option(
+        "--zenoh-config", help="A Zenoh json5 configuration file (replaces the defaults)."
+    ),
 ]
 LogLevelOpt = Annotated[str, typer.Option("--log-level", help="debug, info, warning or error.")]
 
@@ -59,7 +65,8 @@ def setup_logging(level: str, role: str) -> None:
     if not isinstance(numeric, int):
         fail(f"unknown log level {level!r}")
     logging.basicConfig(
-        level=numeric, stream=sys.stderr,
+        level=numeric,
+        stream=sys.stderr,
         format=f"%(asctime)s {role} %(levelname)s %(name)s: %(message)s",
     )
 
@@ -98,7 +105,9 @@ def get_config(world: str, robots: int | None) -> SwarmConfig:
 
 
 def endpoints(
-    listen: list[str] | None, connect: list[str] | None, zenoh_config: Path | None,
+    listen: list[str] | None,
+    connect: list[str] | None,
+    zenoh_config: Path | None,
     mode: str = "peer",
 ) -> Endpoints:
     return Endpoints.from_options(listen, connect, mode, zenoh_config)
@@ -137,8 +146,12 @@ def sim(
     from simulator.driver import SimOptions, run_simulator
 
     options = SimOptions(
-        world_id=world_id, seed=seed, duration=duration, rtf=parse_rtf(rtf),
-        wait_for_agents=wait_for_agents, observers=tuple(observer or ()),
+        world_id=world_id,
+        seed=seed,
+        duration=duration,
+        rtf=parse_rtf(rtf),
+        wait_for_agents=wait_for_agents,
+        observers=tuple(observer or ()),
         endpoints=endpoints(listen, connect, zenoh_config),
     )
     try:
@@ -172,7 +185,9 @@ def agent(
     if mode == "hybrid":
         fail("hybrid mode (the knowledge exchange) is not built yet; use random or rl")
     try:
-        options = AgentOptions(robot, mode, seed, world_id, endpoints(listen, connect, zenoh_config))
+        options = AgentOptions(
+            robot, mode, seed, world_id, endpoints(listen, connect, zenoh_config)
+        )
         raise typer.Exit(run_agent(cfg, options))
     except (TransportError, ValueError) as exc:
         fail(str(exc))
@@ -181,7 +196,9 @@ def agent(
 @app.command()
 def run(
     robots: RobotsOpt = 3,
-    mode: Annotated[str, typer.Option(help="random or rl (hybrid: with the knowledge exchange).")] = "rl",
+    mode: Annotated[
+        str, typer.Option(help="random or rl (hybrid: with the knowledge exchange).")
+    ] = "rl",
     duration: Annotated[float, typer.Option(help="Simulated seconds.")] = 7200.0,
     seed: SeedOpt = 1,
     out: Annotated[
@@ -213,8 +230,16 @@ def run(
     if out is None:
         out = Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{mode}-s{seed}"
     options = RunOptions(
-        robots=len(cfg.world.names()), mode=mode, duration=duration, seed=seed, out=out,
-        rtf=parse_rtf(rtf), world=world, world_id=world_id, progress=progress, plots=plots,
+        robots=len(cfg.world.names()),
+        mode=mode,
+        duration=duration,
+        seed=seed,
+        out=out,
+        rtf=parse_rtf(rtf),
+        world=world,
+        world_id=world_id,
+        progress=progress,
+        plots=plots,
     )
     swarm_run = SwarmRun(cfg, options)
     signal.signal(signal.SIGINT, swarm_run.request_stop)
@@ -234,20 +259,29 @@ def print_summary(summary: dict, out: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    table = Table(title=f"{summary['mode']} run, seed {summary['seed']}: "
-                  f"{summary['duration_s']:.0f} s simulated in {summary['wall_s']:.1f} s "
-                  f"(x{summary['real_time_factor']})")
+    table = Table(
+        title=f"{summary['mode']} run, seed {summary['seed']}: "
+        f"{summary['duration_s']:.0f} s simulated in {summary['wall_s']:.1f} s "
+        f"(x{summary['real_time_factor']})"
+    )
     for column in ("robot", "task points", "deaths", "mean lifetime (s)", "thresholds R, B"):
         table.add_column(column, justify="right")
     for r in summary["robots"]:
         th = r["thresholds"]
-        table.add_row(r["name"], f"{r['task_points']:.1f}", str(r["deaths"]),
-                      f"{r['mean_lifetime_s']:.1f}", f"{th[0]:.3f}, {th[1]:.3f}" if th else "-")
+        table.add_row(
+            r["name"],
+            f"{r['task_points']:.1f}",
+            str(r["deaths"]),
+            f"{r['mean_lifetime_s']:.1f}",
+            f"{th[0]:.3f}, {th[1]:.3f}" if th else "-",
+        )
     totals = summary["totals"]
     table.add_row("all", f"{totals['task_points']:.1f}", str(totals["deaths"]), "", "")
     console = Console()
     console.print(table)
-    console.print(f"results in {out}/ (summary.json, metrics.csv, levels.png, paths.png, performance.png)")
+    console.print(
+        f"results in {out}/ (summary.json, metrics.csv, levels.png, paths.png, performance.png)"
+    )
 
 
 @app.command()

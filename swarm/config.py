@@ -167,7 +167,7 @@ def _validate(cfg: SwarmConfig) -> None:
         (abs(round(1 / w.dt) * w.dt - 1.0) < 1e-9, "world.dt must divide one second"),
         (w.robots >= 0, "world.robots must be >= 0"),
         (len(set(w.names())) == len(w.names()), "world.robot_names must be unique"),
-        (0 < w.robot.max_v and 0 < w.robot.max_w, "robot speed limits must be positive"),
+        (w.robot.max_v > 0 and w.robot.max_w > 0, "robot speed limits must be positive"),
         (w.robot.accel_v > 0 and w.robot.accel_w > 0, "robot acceleration limits must be > 0"),
         (w.robot.watchdog_s > 0, "robot.watchdog_s must be > 0"),
         (0 <= w.robot.sonar_min < w.robot.sonar_max, "robot.sonar_min < robot.sonar_max"),
@@ -273,7 +273,9 @@ def parse_config(table: dict[str, Any]) -> SwarmConfig:
 
 def builtin_worlds() -> list[str]:
     folder = resources.files("swarm") / "worlds"
-    return sorted(p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml"))
+    return sorted(
+        p.name.removesuffix(".toml") for p in folder.iterdir() if p.name.endswith(".toml")
+    )
 
 
 def load_config(world: str | Path = "paper", robots: int | None = None) -> SwarmConfig:

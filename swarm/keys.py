@@ -27,23 +27,60 @@ class KeyDoc:
 KEYS: tuple[KeyDoc, ...] = (
     KeyDoc("swarm/{w}/clock", "sim -> any", "Clock", "every step, when subscribed"),
     KeyDoc("swarm/{w}/world/state", "sim -> any", "WorldState", "on start and end"),
-    KeyDoc("swarm/{w}/robot/{robot}/odom", "sim -> agent", "Odometry", "every step, when subscribed"),
-    KeyDoc("swarm/{w}/robot/{robot}/sonar", "sim -> agent", "SonarScan", "every step, when subscribed"),
-    KeyDoc("swarm/{w}/robot/{robot}/sonar/geometry", "agent -> sim (query)", "SonarGeometry", "on request"),
-    KeyDoc("swarm/{w}/robot/{robot}/fiducials", "sim -> agent", "Fiducials", "every step, when subscribed"),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/odom", "sim -> agent", "Odometry", "every step, when subscribed"
+    ),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/sonar", "sim -> agent", "SonarScan", "every step, when subscribed"
+    ),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/sonar/geometry",
+        "agent -> sim (query)",
+        "SonarGeometry",
+        "on request",
+    ),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/fiducials",
+        "sim -> agent",
+        "Fiducials",
+        "every step, when subscribed",
+    ),
     KeyDoc("swarm/{w}/robot/{robot}/power", "sim -> agent", "Power", "every step, when subscribed"),
-    KeyDoc("swarm/{w}/robot/{robot}/task/state", "sim -> agent", "TaskState", "every step, when subscribed"),
-    KeyDoc("swarm/{w}/robot/{robot}/status", "sim -> any", "RobotStatus", "1 Hz simulated, and at the end"),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/task/state",
+        "sim -> agent",
+        "TaskState",
+        "every step, when subscribed",
+    ),
+    KeyDoc(
+        "swarm/{w}/robot/{robot}/status",
+        "sim -> any",
+        "RobotStatus",
+        "1 Hz simulated, and at the end",
+    ),
     KeyDoc("swarm/{w}/robot/{robot}/event", "sim -> any", "RobotEvent", "on death and restart"),
     KeyDoc("swarm/{w}/robot/{robot}/sense", "sim -> agent", "SenseFrame", "every step"),
     KeyDoc("swarm/{w}/robot/{robot}/cmd/vel", "agent -> sim", "VelocityCommand", "every step"),
     KeyDoc("swarm/{w}/robot/{robot}/cmd/task", "agent -> sim", "TaskCommand", "on change"),
-    KeyDoc("swarm/{w}/agent/{robot}/telemetry", "agent -> any", "Telemetry", "1 Hz simulated, at each decision"),
+    KeyDoc(
+        "swarm/{w}/agent/{robot}/telemetry",
+        "agent -> any",
+        "Telemetry",
+        "1 Hz simulated, at each decision",
+    ),
     KeyDoc("swarm/{w}/alive/sim", "sim (liveliness)", "-", "token while the simulator runs"),
-    KeyDoc("swarm/{w}/alive/robot/{robot}", "sim (liveliness)", "-", "token while the robot exists"),
-    KeyDoc("swarm/{w}/alive/agent/{robot}", "agent (liveliness)", "-", "token while the agent runs"),
-    KeyDoc("swarm/{w}/alive/observer/{name}", "observer (liveliness)", "-",
-           "token of a monitor or recorder the simulator waits for before it starts"),
+    KeyDoc(
+        "swarm/{w}/alive/robot/{robot}", "sim (liveliness)", "-", "token while the robot exists"
+    ),
+    KeyDoc(
+        "swarm/{w}/alive/agent/{robot}", "agent (liveliness)", "-", "token while the agent runs"
+    ),
+    KeyDoc(
+        "swarm/{w}/alive/observer/{name}",
+        "observer (liveliness)",
+        "-",
+        "token of a monitor or recorder the simulator waits for before it starts",
+    ),
 )
 
 

@@ -13,9 +13,25 @@ from typing import Any
 from swarm.messages import RobotEvent, RobotStatus, Telemetry
 
 METRIC_COLUMNS = (
-    "time", "robot", "level_R", "level_B", "threshold_R", "threshold_B", "state", "action",
-    "lifetime", "performance", "total_task_points", "deaths", "x", "y", "yaw", "expert",
-    "epsilon", "q_updates", "commanded",
+    "time",
+    "robot",
+    "level_R",
+    "level_B",
+    "threshold_R",
+    "threshold_B",
+    "state",
+    "action",
+    "lifetime",
+    "performance",
+    "total_task_points",
+    "deaths",
+    "x",
+    "y",
+    "yaw",
+    "expert",
+    "epsilon",
+    "q_updates",
+    "commanded",
 )
 
 
@@ -88,18 +104,29 @@ class Metrics:
                 if st is None:
                     continue
                 tel = rec.telemetry.get(tick)
-                out.append({
-                    "time": round(st.time, 6), "robot": name,
-                    "level_R": st.levels[0], "level_B": st.levels[1],
-                    "threshold_R": tel.thresholds[0] if tel else "",
-                    "threshold_B": tel.thresholds[1] if tel else "",
-                    "state": tel.state if tel else "", "action": tel.action if tel else "",
-                    "lifetime": round(st.lifetime, 6), "performance": round(st.task_points, 6),
-                    "total_task_points": round(st.total_task_points, 6), "deaths": st.deaths,
-                    "x": st.x, "y": st.y, "yaw": st.yaw,
-                    "expert": tel.expert if tel else "", "epsilon": tel.epsilon if tel else "",
-                    "q_updates": tel.updates if tel else "", "commanded": int(st.commanded),
-                })
+                out.append(
+                    {
+                        "time": round(st.time, 6),
+                        "robot": name,
+                        "level_R": st.levels[0],
+                        "level_B": st.levels[1],
+                        "threshold_R": tel.thresholds[0] if tel else "",
+                        "threshold_B": tel.thresholds[1] if tel else "",
+                        "state": tel.state if tel else "",
+                        "action": tel.action if tel else "",
+                        "lifetime": round(st.lifetime, 6),
+                        "performance": round(st.task_points, 6),
+                        "total_task_points": round(st.total_task_points, 6),
+                        "deaths": st.deaths,
+                        "x": st.x,
+                        "y": st.y,
+                        "yaw": st.yaw,
+                        "expert": tel.expert if tel else "",
+                        "epsilon": tel.epsilon if tel else "",
+                        "q_updates": tel.updates if tel else "",
+                        "commanded": int(st.commanded),
+                    }
+                )
         return out
 
     def robot_summary(self, name: str) -> dict[str, Any]:

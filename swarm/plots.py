@@ -42,14 +42,24 @@ def plot_levels(path: Path, rows: Sequence[dict[str, Any]]) -> None:
         t = [_num(r["time"]) for r in rs]
         for res in ("R", "B"):
             color = RESOURCE_COLORS[res]
-            ax.plot(t, [_num(r[f"level_{res}"]) for r in rs], color=color, lw=1, label=f"level {res}")
-            ax.plot(t, [_num(r[f"threshold_{res}"]) for r in rs], color=color, lw=1, ls="--",
-                    label=f"threshold {res}")
+            ax.plot(
+                t, [_num(r[f"level_{res}"]) for r in rs], color=color, lw=1, label=f"level {res}"
+            )
+            ax.plot(
+                t,
+                [_num(r[f"threshold_{res}"]) for r in rs],
+                color=color,
+                lw=1,
+                ls="--",
+                label=f"threshold {res}",
+            )
         for i in range(len(rs) - 1):
             color = ACTION_COLORS.get(str(rs[i]["action"]))
             if color:
                 ax.axvspan(t[i], t[i + 1], ymin=0, ymax=0.06, color=color, lw=0)
-        deaths = [t[i] for i in range(1, len(rs)) if int(rs[i]["deaths"]) > int(rs[i - 1]["deaths"])]
+        deaths = [
+            t[i] for i in range(1, len(rs)) if int(rs[i]["deaths"]) > int(rs[i - 1]["deaths"])
+        ]
         for d in deaths:
             ax.axvline(d, color="black", lw=0.6, alpha=0.5)
         ax.set_ylim(-0.05, 1.05)
@@ -96,8 +106,14 @@ def plot_paths(path: Path, rows: Sequence[dict[str, Any]], world: WorldConfig) -
         for r in rs:
             deaths = int(r["deaths"])
             if last_deaths is not None and deaths != last_deaths:
-                ax.plot(segment_x, segment_y, color=color, lw=0.7, alpha=0.7,
-                        label=name if first else None)
+                ax.plot(
+                    segment_x,
+                    segment_y,
+                    color=color,
+                    lw=0.7,
+                    alpha=0.7,
+                    label=name if first else None,
+                )
                 first = False
                 segment_x, segment_y = [], []
             segment_x.append(_num(r["x"]))

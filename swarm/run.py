@@ -83,8 +83,11 @@ def start_child(name: str, args: list[str], logs: Path) -> Child:
     with path.open("wb") as fh:
         proc = subprocess.Popen(
             [sys.executable, "-m", "swarm", *args],
-            stdout=fh, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, env=child_env(),
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env=child_env(),
         )
     return Child(name, proc, path)
 
@@ -135,21 +138,45 @@ class SwarmRun:
 
     def _common_args(self) -> list[str]:
         o = self.options
-        return ["--world", o.world, "--robots", str(o.robots), "--seed", str(o.seed),
-                "--world-id", o.world_id]
+        return [
+            "--world",
+            o.world,
+            "--robots",
+            str(o.robots),
+            "--seed",
+            str(o.seed),
+            "--world-id",
+            o.world_id,
+        ]
 
     def _start_sim(self, endpoint: str) -> Child:
         o = self.options
-        args = ["sim", *self._common_args(), "--duration", str(o.duration),
-                "--listen", endpoint, "--observer", OBSERVER]
+        args = [
+            "sim",
+            *self._common_args(),
+            "--duration",
+            str(o.duration),
+            "--listen",
+            endpoint,
+            "--observer",
+            OBSERVER,
+        ]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
         args += o.extra_sim_args
         return start_child("sim", args, o.out / "logs")
 
     def _start_agent(self, name: str, endpoint: str) -> Child:
         o = self.options
-        args = ["agent", "--robot", name, "--mode", o.mode, *self._common_args(),
-                "--connect", endpoint]
+        args = [
+            "agent",
+            "--robot",
+            name,
+            "--mode",
+            o.mode,
+            *self._common_args(),
+            "--connect",
+            endpoint,
+        ]
         return start_child(name, args, o.out / "logs")
 
     # ---- the run --------------------------------------------------------------------------
@@ -166,16 +193,21 @@ class SwarmRun:
         progress = None
         try:
             k = self.keys
-            for key, tag in ((k.all_status, "status"), (k.all_events, "event"),
-                             (k.all_telemetry, "telemetry"), (k.world_state, "world")):
+            for key, tag in (
+                (k.all_status, "status"),
+                (k.all_events, "event"),
+                (k.all_telemetry, "telemetry"),
+                (k.world_state, "world"),
+            ):
                 declared.append(session.declare_subscriber(key, self.inbox.callback(tag)))
             declared.append(declare_liveliness_watch(session, k.alive_sim, self.inbox, "sim"))
             declared.append(declare_liveliness_watch(session, k.alive_agents, self.inbox, "agent"))
             self._wait(lambda: self.sim_live, "the simulator to start", [sim])
             for name in self.names:
                 self.children.append(self._start_agent(name, endpoint))
-            self._wait(lambda: self.live_agents >= set(self.names), "every agent to start",
-                       self.children)
+            self._wait(
+                lambda: self.live_agents >= set(self.names), "every agent to start", self.children
+            )
             # Every agent is linked to us: now the simulator may start stepping.
             declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
             progress = _Progress(o.duration) if o.progress else None
@@ -222,8 +254,10 @@ class SwarmRun:
             if not sim.alive() and not self.ended:
                 self._drain_for(0.5)
                 if not self.ended:
-                    raise RunError(f"the simulator exited with code {sim.process.returncode}; "
-                                   f"see {sim.log_path}\n{_tail(sim.log_path)}")
+                    raise RunError(
+                        f"the simulator exited with code {sim.process.returncode}; "
+                        f"see {sim.log_path}\n{_tail(sim.log_path)}"
+                    )
                 break
             item = self.inbox.get(timeout=0.25)
             if item is not None:
@@ -287,7 +321,8 @@ class SwarmRun:
         sim_time = self.metrics.sim_time
         wall = (
             (self.ended_wall or time.monotonic()) - self.started_wall
-            if self.started_wall is not None else wall_total
+            if self.started_wall is not None
+            else wall_total
         )
         summary = {
             "version": __version__,
@@ -332,16 +367,25 @@ class _Progress:
         )
 
         self._progress = Progress(
-            TextColumn("[bold]sim"), BarColumn(), TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
-            TextColumn("points {task.fields[points]:.0f}"), TextColumn("deaths {task.fields[deaths]}"),
-            TimeElapsedColumn(), TimeRemainingColumn(), transient=False,
+            TextColumn("[bold]sim"),
+            BarColumn(),
+            TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
+            TextColumn("points {task.fields[points]:.0f}"),
+            TextColumn("deaths {task.fields[deaths]}"),
+            TimeElapsedColumn(),
+            TimeRemainingColumn(),
+            transient=False,
         )
         self._task = self._progress.add_task("sim", total=duration, points=0.0, deaths=0)
         self._progress.start()
 
     def update(self, metrics: Metrics) -> None:
-        self._progress.update(self._task, completed=metrics.sim_time,
-                              points=metrics.live_points(), deaths=metrics.live_deaths())
+        self._progress.update(
+            self._task,
+            completed=metrics.sim_time,
+            points=metrics.live_points(),
+            deaths=metrics.live_deaths(),
+        )
 
     def close(self) -> None:
         self._progress.stop()

@@ -128,9 +128,7 @@ class Inbox:
 
         def on_sample(sample: zenoh.Sample) -> None:
             put(
-                Inbound(
-                    tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind != delete
-                )
+                Inbound(tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind != delete)
             )
 
         return on_sample
@@ -145,8 +143,6 @@ class Inbox:
             return None
 
 
-def declare_liveliness_watch(
-    session: zenoh.Session, pattern: str, inbox: Inbox, tag: str
-) -> Any:
+def declare_liveliness_watch(session: zenoh.Session, pattern: str, inbox: Inbox, tag: str) -> Any:
     """Watch liveliness tokens matching ``pattern``; live ones are replayed at once."""
     return session.liveliness().declare_subscriber(pattern, inbox.callback(tag), history=True)
