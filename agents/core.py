@@ -197,11 +197,19 @@ class AgentCore:
 
     # ---- telemetry -----------------------------------------------------------------------
 
-    def telemetry(self, frame: SenseFrame, decision: bool, final: bool = False) -> Telemetry:
+    def telemetry(
+        self,
+        frame: SenseFrame,
+        decision: bool,
+        final: bool = False,
+        at: tuple[int, float] | None = None,
+    ) -> Telemetry:
+        """The learning state; ``at`` (tick, time) stamps a sample taken after ``frame``."""
         state = state_index(frame.power.levels, self.thresholds, self.cfg.learning.full_level)
+        tick, time = at if at is not None else (frame.tick, frame.time)
         return Telemetry(
-            frame.tick,
-            frame.time,
+            tick,
+            time,
             self.mode,
             state,
             ACTIONS[self.action] if self.action is not None else "",

@@ -100,6 +100,7 @@ class AgentProcess:
         )
 
         sim_seen = True
+        end: tuple[int, float] | None = None
         while not self.stop_requested:
             item = self.inbox.get()
             if item is None:
@@ -124,6 +125,7 @@ class AgentProcess:
                     continue
                 if state.state == "ended":
                     log.info("world %s ended; agent for %s exits", self.keys.world, rk.name)
+                    end = (state.tick, state.time)
                     break
             elif item.tag == "sim":
                 sim_seen = item.alive
@@ -131,7 +133,8 @@ class AgentProcess:
                     log.info("simulator is gone; agent for %s exits", rk.name)
                     break
         if core.last_frame is not None:
-            telemetry.put(core.telemetry(core.last_frame, False, final=True).encode())
+            final = core.telemetry(core.last_frame, False, final=True, at=end)
+            telemetry.put(final.encode())
         return 0
 
     def _wait_for_robot(self) -> bool:

@@ -185,7 +185,11 @@ class SimDriver:
             self.cfg.world.dt,
             e.names,
             "lockstep" if self.options.rtf is None else "realtime",
-            {"world": config_to_dict(self.cfg.world), "duration": self.options.duration},
+            {
+                "world": config_to_dict(self.cfg.world),
+                "duration": self.options.duration,
+                "dropped": self.drops.as_dict(),
+            },
         )
         self.world_pub.put(msg.encode())
 

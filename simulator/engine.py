@@ -41,6 +41,11 @@ WALL_CLEARANCE = 0.35
 CORNER_RADIUS = 0.08  # a spawn point keeps this far from the walls
 
 
+def _wrap(angle: float) -> float:
+    """An angle in [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
 @dataclass
 class Life:
     """Book-keeping of one robot across its lives, in whole steps so that sums are exact."""
@@ -285,7 +290,7 @@ class Engine:
         return obs
 
     def odometry(self, i: int) -> Odometry:
-        yaw = (float(self.yaw[i]) + math.pi) % (2 * math.pi) - math.pi
+        yaw = _wrap(float(self.yaw[i]))
         return Odometry(
             self.time,
             float(self.pos[i, 0]),
@@ -349,7 +354,7 @@ class Engine:
             life.total_points,
             float(self.pos[i, 0]),
             float(self.pos[i, 1]),
-            float(self.yaw[i]),
+            _wrap(float(self.yaw[i])),
             tuple(self.resources.levels[i].tolist()),
             bool(commanded),
         )

@@ -80,7 +80,7 @@ def _parser(kind: Any) -> Any:
     if kind is dict or get_origin(kind) is dict:
         return _map
     if isinstance(kind, type) and issubclass(kind, Message):
-        return kind._from_map
+        return lambda value, path: kind._from_map(value, path)
     if get_origin(kind) is tuple:
         item = _parser(get_args(kind)[0])
 
@@ -93,6 +93,86 @@ def _parser(kind: Any) -> Any:
 
         return parse_tuple
     raise TypeError(f"unsupported message field type {kind!r}")
+
+
+def _floats(value: Any, path: str) -> tuple[float, ...]:
+    if type(value) is not list and type(value) is not tuple:
+        raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
+    if len(value) > _MAX_ITEMS:
+        raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+    for v in value:
+        if type(v) is not float or v - v != 0.0:
+            return tuple(_float(x, path) for x in value)
+    return tuple(value)
+
+
+def _messages(kind: Any, value: Any, path: str) -> tuple[Any, ...]:
+    if type(value) is not list and type(value) is not tuple:
+        raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
+    if len(value) > _MAX_ITEMS:
+        raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+    return tuple([kind._from_map(v, path) for v in value])
+
+
+def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
+    """Source for a per-class ``_from_map(cls, obj, path)``: field by field, inline type
+    checks for scalars, so that decoding a sense frame stays cheap. Any doubt goes to the
+    generic parsers, which raise the precise MessageError."""
+    env: dict[str, Any] = {
+        "MessageError": MessageError,
+        "_float": _float,
+        "_int": _int,
+        "_bool": _bool,
+        "_str": _str,
+        "_floats": _floats,
+        "_messages": _messages,
+    }
+    names = [f.name for f in fields(cls)]
+    top = 2 if cls.KIND else 0
+    lines = [
+        "def _from_map(cls, obj, path=''):",
+        "    if type(obj) is not dict:",
+        "        cls._reject(obj, path)",
+        "    try:",
+        *[f"        a{i} = obj[{n!r}]" for i, n in enumerate(names)],
+        "    except KeyError:",
+        "        cls._reject(obj, path)",
+        f"    if len(obj) != {len(names)} + ({top} if not path else 0):",
+        "        cls._reject(obj, path)",
+    ]
+    for i, name in enumerate(names):
+        kind = hints[name]
+        where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
+        if kind is float:
+            lines += [
+                f"    if type(a{i}) is not float or a{i} - a{i} != 0.0:",
+                f"        a{i} = _float(a{i}, {where})",
+            ]
+        elif kind is int:
+            lines += [f"    if type(a{i}) is not int:", f"        _int(a{i}, {where})"]
+        elif kind is bool:
+            lines += [f"    if type(a{i}) is not bool:", f"        _bool(a{i}, {where})"]
+        elif kind is str:
+            lines += [f"    _str(a{i}, {where})"]
+        elif get_origin(kind) is tuple and get_args(kind)[0] is float:
+            lines += [f"    a{i} = _floats(a{i}, {where})"]
+        elif (
+            get_origin(kind) is tuple
+            and isinstance(get_args(kind)[0], type)
+            and issubclass(get_args(kind)[0], Message)
+        ):
+            env[f"_k{i}"] = get_args(kind)[0]
+            lines += [f"    a{i} = _messages(_k{i}, a{i}, {where})"]
+        elif isinstance(kind, type) and issubclass(kind, Message):
+            env[f"_k{i}"] = kind
+            lines += [f"    a{i} = _k{i}._from_map(a{i}, {where})"]
+        else:
+            env[f"_p{i}"] = _parser(kind)
+            lines += [f"    a{i} = _p{i}(a{i}, {where})"]
+    args = ", ".join(f"a{i}" for i in range(len(names)))
+    lines += [f"    msg = cls({args})", "    msg.check()", "    return msg"]
+    exec("\n".join(lines) + "\n", env)  # noqa: S102 - built from field names only
+    return env["_from_map"]
 
 
 def _nested_map(value: Message) -> dict[str, Any]:
@@ -139,6 +219,7 @@ class Message:
         source = "def _to_map(self):\n    return {" + ", ".join(items) + "}\n"
         exec(source, env)  # noqa: S102 - the source is built from field names only
         cls._to_map = env["_to_map"]  # type: ignore[method-assign]
+        cls._from_map = classmethod(_generate_parser(cls, hints))  # type: ignore[assignment]
 
     def check(self) -> None:
         """Range checks beyond types; subclasses raise MessageError."""
@@ -147,23 +228,22 @@ class Message:
         raise NotImplementedError
 
     @classmethod
-    def _from_map(cls: type[M], obj: Any, path: str = "") -> M:
+    def _from_map(cls: type[M], obj: Any, path: str = "") -> M:  # replaced by _finish
+        raise NotImplementedError
+
+    @classmethod
+    def _reject(cls, obj: Any, path: str) -> None:
+        """Say exactly what is wrong with a map that the fast parser refused."""
+        where = path or cls.KIND
         if type(obj) is not dict:
-            raise MessageError(f"{path or cls.KIND}: expected a map")
-        values = []
-        for name, parse, _ in cls._fields:
-            try:
-                raw = obj[name]
-            except KeyError:
-                raise MessageError(f"{path or cls.KIND}: missing field {name!r}") from None
-            values.append(parse(raw, f"{path}.{name}" if path else f"{cls.KIND}.{name}"))
-        if len(obj) != len(values) + (0 if path else 2):
-            known = {n for n, _, _ in cls._fields} | ({"_v", "_t"} if not path else set())
-            extra = sorted(str(k) for k in set(obj) - known)
-            raise MessageError(f"{path or cls.KIND}: unknown field {extra[0]!r}")
-        msg = cls(*values)
-        msg.check()
-        return msg
+            raise MessageError(f"{where}: expected a map, got {type(obj).__name__}")
+        names = [n for n, _, _ in cls._fields]
+        for name in names:
+            if name not in obj:
+                raise MessageError(f"{where}: missing field {name!r}")
+        known = set(names) | ({"_v", "_t"} if not path else set())
+        extra = sorted(str(k) for k in obj if k not in known)
+        raise MessageError(f"{where}: unknown field {extra[0] if extra else '?'!r}")
 
     def encode(self) -> bytes:
         out = self._to_map()

@@ -39,6 +39,7 @@ log = logging.getLogger("swarm.run")
 START_TIMEOUT_S = 60.0
 END_TIMEOUT_S = 15.0
 OBSERVER = "monitor"
+REPORT_EVERY_S = 100.0  # simulated seconds between info lines on the log
 
 
 class RunError(RuntimeError):
@@ -242,6 +243,7 @@ class SwarmRun:
     def _follow(self, sim: Child, progress: _Progress | None) -> None:
         """Take samples until the world ends; on a signal, ask the simulator to end it."""
         term_sent_at: float | None = None
+        next_report = REPORT_EVERY_S
         while not self.ended:
             if self.stop_requested and term_sent_at is None:
                 log.warning("stopping: asking the simulator to end the world")
@@ -264,6 +266,9 @@ class SwarmRun:
                 self._handle(item)
             if progress is not None:
                 progress.update(self.metrics)
+            if self.metrics.sim_time >= next_report:
+                log.info("simulated %.0f s", self.metrics.sim_time)
+                next_report += REPORT_EVERY_S
         # After the end: the agents send a last telemetry sample, then exit.
         deadline = time.monotonic() + END_TIMEOUT_S
         agents = [c for c in self.children if c.name != "sim"]
@@ -301,6 +306,7 @@ class SwarmRun:
                 state = decode(WorldState, item.payload)
                 if state.state == "running":
                     self.started_wall = time.monotonic()
+                    log.info("world is running (%d robots, %s)", len(self.names), self.options.mode)
                 elif state.state == "ended":
                     self.ended_wall = time.monotonic()
                     self.ended = True

@@ -1,0 +1,160 @@
+"""``swarm run`` end to end: real simulator and agent processes over Zenoh on loopback."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+RUN_TIMEOUT_S = 240
+
+
+def swarm_run(out: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarm", "run", "--no-progress", "--out", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+    )
+
+
+def numbers(summary: dict) -> dict:
+    """A summary without what depends on the wall clock."""
+    return {
+        k: v for k, v in summary.items() if k not in ("wall_s", "wall_total_s", "real_time_factor")
+    }
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("runs")
+    results = []
+    for name in ("a", "b"):
+        out = base / name
+        done = swarm_run(out, "--duration", "90", "--seed", "7", "--mode", "rl")
+        assert done.returncode == 0, done.stderr
+        results.append(out)
+    return results
+
+
+def test_run_writes_summary_metrics_and_plots(two_runs):
+    out = two_runs[0]
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("duration_s", "wall_s", "real_time_factor", "seed", "mode", "robots"):
+        assert key in summary
+    assert summary["duration_s"] == 90.0
+    assert summary["completed"] is True
+    assert summary["seed"] == 7 and summary["mode"] == "rl"
+    assert [r["name"] for r in summary["robots"]] == ["r0", "r1", "r2"]
+    for robot in summary["robots"]:
+        assert set(robot) >= {"name", "task_points", "deaths", "mean_lifetime_s", "thresholds"}
+        assert len(robot["thresholds"]) == 2
+        assert all(0.1 <= t <= 0.9 for t in robot["thresholds"])
+    with (out / "metrics.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 3 * 91  # one row per robot per simulated second, 0..90
+    assert {r["robot"] for r in rows} == {"r0", "r1", "r2"}
+    assert all(r["action"] in ("refuel_R", "refuel_B", "work") for r in rows)
+    final = {r["robot"]: r for r in rows if float(r["time"]) == 90.0}
+    for robot in summary["robots"]:
+        assert float(final[robot["name"]]["total_task_points"]) == pytest.approx(
+            robot["task_points"]
+        )
+    for png in ("levels.png", "paths.png", "performance.png"):
+        data = (out / png).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_same_seed_gives_the_same_numbers(two_runs):
+    a, b = (json.loads((out / "summary.json").read_text()) for out in two_runs)
+    assert numbers(a) == numbers(b)
+    assert (two_runs[0] / "metrics.csv").read_text() == (two_runs[1] / "metrics.csv").read_text()
+
+
+def test_another_seed_gives_other_numbers(two_runs, tmp_path):
+    done = swarm_run(tmp_path / "c", "--duration", "90", "--seed", "8", "--no-plots")
+    assert done.returncode == 0, done.stderr
+    a = json.loads((two_runs[0] / "summary.json").read_text())
+    c = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert [r["thresholds"] for r in a["robots"]] != [r["thresholds"] for r in c["robots"]]
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        found += [int(x) for x in text]
+    return found
+
+
+def test_sigint_stops_everything_and_still_writes_results(tmp_path):
+    out = tmp_path / "interrupted"
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "run",
+            "--no-progress",
+            "--out",
+            str(out),
+            "--duration",
+            "7200",
+            "--log-level",
+            "info",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        children: list[int] = []
+        assert proc.stdout is not None
+        for line in proc.stdout:  # the run says when the world starts stepping
+            if "simulated 100 s" in line:
+                children = _children(proc.pid)
+                break
+        assert len(children) == 4  # the simulator and three agents
+        os.kill(proc.pid, signal.SIGINT)
+        rest = proc.communicate(timeout=60)[0]
+        assert proc.returncode == 130, rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    for pid in children:
+        assert (
+            not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
+        )
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["completed"] is False
+    assert 0 < summary["duration_s"] < 7200
+    assert (out / "metrics.csv").read_text().count("\n") > 3
+
+
+def test_bad_options_fail_with_one_line(tmp_path):
+    for args, text in (
+        (["--mode", "greedy"], "unknown mode"),
+        (["--world", str(tmp_path / "missing.toml")], "no world file"),
+        (["--rtf", "fast"], "--rtf"),
+        (["--duration", "-5"], "--duration"),
+    ):
+        done = swarm_run(tmp_path / "x", *args)
+        assert done.returncode == 2, (args, done.stderr)
+        assert text in done.stderr
+        assert "Traceback" not in done.stderr
+
+
+def test_bad_world_file_is_a_clear_error(tmp_path):
+    world = tmp_path / "bad.toml"
+    world.write_text("[world]\nwidth = 'wide'\n")
+    done = swarm_run(tmp_path / "x", "--world", str(world))
+    assert done.returncode == 2
+    assert "world.width" in done.stderr and "Traceback" not in done.stderr
