@@ -81,9 +81,7 @@ class AgentProcess:
         telemetry = session.declare_publisher(rk.telemetry, congestion_control=block)
         declared += [cmd_vel, cmd_task, telemetry]
 
-        if not self._wait_for_robot():
-            return 0
-        geometry = self._ask_geometry(session)
+        geometry = self._join(session)
         if geometry is None:
             return 0
         self.core = core = AgentCore(
@@ -137,28 +135,44 @@ class AgentProcess:
             telemetry.put(final.encode())
         return 0
 
-    def _wait_for_robot(self) -> bool:
-        """Block until the robot's liveliness token exists; False if asked to stop."""
+    def _join(self, session: zenoh.Session) -> SonarGeometry | None:
+        """Wait for the robot to appear, then ask for its sonar geometry (Player's request).
+
+        Returns None when asked to stop, or when the world ends before the agent joined.
+        """
+        robot_alive = False
         while not self.stop_requested:
-            item = self.inbox.get(timeout=WAIT_LOG_PERIOD_S)
+            if robot_alive:
+                geometry = self._ask_geometry(session)
+                if geometry is not None:
+                    return geometry
+                log.info("no sonar geometry from %s yet; asking again", self.robot.name)
+            item = self.inbox.get(timeout=0 if robot_alive else WAIT_LOG_PERIOD_S)
             if item is None:
-                log.info("waiting for robot %s to appear", self.robot.name)
-            elif item.tag == "robot" and item.alive:
-                return True
-        return False
+                if not robot_alive:
+                    log.info("waiting for robot %s to appear", self.robot.name)
+            elif item.tag == "robot":
+                robot_alive = item.alive
+            elif item.tag == "world" and self._world_ended(item.payload):
+                log.info("world %s ended before the agent joined", self.keys.world)
+                return None
+        return None
+
+    def _world_ended(self, payload: bytes) -> bool:
+        try:
+            return decode(WorldState, payload).state == "ended"
+        except MessageError as exc:
+            self.drops.drop("invalid", self.keys.world_state, str(exc))
+            return False
 
     def _ask_geometry(self, session: zenoh.Session) -> SonarGeometry | None:
-        """Player-style geometry request; retried until answered or stopped."""
-        while not self.stop_requested:
-            replies = session.get(self.robot.sonar_geometry, timeout=GEOMETRY_TIMEOUT_S)
-            for reply in replies:
-                if reply.ok is None:
-                    continue
-                try:
-                    return decode(SonarGeometry, reply.ok.payload.to_bytes())
-                except MessageError as exc:
-                    self.drops.drop("invalid", self.robot.sonar_geometry, str(exc))
-            log.info("no sonar geometry from %s yet; asking again", self.robot.name)
+        for reply in session.get(self.robot.sonar_geometry, timeout=GEOMETRY_TIMEOUT_S):
+            if reply.ok is None:
+                continue
+            try:
+                return decode(SonarGeometry, reply.ok.payload.to_bytes())
+            except MessageError as exc:
+                self.drops.drop("invalid", self.robot.sonar_geometry, str(exc))
         return None
 
 

@@ -2,8 +2,10 @@
 
 Robots are pymunk boxes driven like pymunk's tank example: a kinematic control body per
 robot carries the wheel velocities, and a pivot and a gear joint with bounded force pull
-the body along. The bounded force is the wheels' traction, so a robot standing on a
-station holds its ground against a robot pushing it: stations block, as in the paper.
+the body along. The bounded force is the wheels' traction: sliding friction while the
+wheels turn, static friction (larger) while the motors hold the robot still. So a robot
+standing on a station holds its ground against a robot pushing it: stations block, as in
+the paper.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from swarm.messages import (
 )
 
 GRAVITY = 9.81
-TRACTION_MU = 0.5  # wheel-floor friction coefficient
+TRACTION_MU = 0.5  # wheel-floor sliding friction coefficient
+HOLD_MU = 0.8  # static friction of a robot whose motors hold it still
 SUBSTEPS = 2
 RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
 WALL_CLEARANCE = 0.35
@@ -124,6 +127,9 @@ class Engine:
             space.add(wall)
         m = self.model
         traction = TRACTION_MU * m.mass * GRAVITY
+        self._traction = (traction, HOLD_MU * m.mass * GRAVITY)
+        self.joints: list[tuple[pymunk.PivotJoint, pymunk.GearJoint]] = []
+        self.holding: list[bool] = []
         self.bodies: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
         for i in range(len(self.names)):
@@ -143,6 +149,8 @@ class Engine:
             gear.max_bias = 0.0
             gear.max_force = traction * m.width / 2
             space.add(body, shape, control, pivot, gear)
+            self.joints.append((pivot, gear))
+            self.holding.append(False)
             self.bodies.append(body)
             self.controls.append(control)
         self.space = space
@@ -213,6 +221,7 @@ class Engine:
         self.motor = motor_step(
             self.model, self.motor, self.target, self.last_command, self.time, dt
         )
+        self._update_traction()
         sub = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
             for i, body in enumerate(self.bodies):
@@ -236,6 +245,18 @@ class Engine:
             events.extend(self._die_and_restart(int(i)))
         self._observation = None
         return events
+
+    def _update_traction(self) -> None:
+        """Static friction for robots that stand still, sliding friction for the others."""
+        still = ((self.motor == 0.0) & (self.target == 0.0)).all(axis=1).tolist()
+        half_width = self.model.width / 2
+        for i, hold in enumerate(still):
+            if hold != self.holding[i]:
+                force = self._traction[1 if hold else 0]
+                pivot, gear = self.joints[i]
+                pivot.max_force = force
+                gear.max_force = force * half_width
+                self.holding[i] = hold
 
     def _die_and_restart(self, i: int) -> list[tuple[int, RobotEvent]]:
         life = self.lives[i]

@@ -97,5 +97,5 @@ def range_bearing(
     dy = targets[None, :, 1] - pos[:, None, 1]
     rng = np.hypot(dx, dy)
     bearing = np.arctan2(dy, dx) - yaw[:, None]
-    bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+    bearing = math.pi - (math.pi - bearing) % (2 * math.pi)
     return rng, bearing

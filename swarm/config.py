@@ -164,7 +164,7 @@ def _validate(cfg: SwarmConfig) -> None:
     checks: list[tuple[bool, str]] = [
         (w.width > 1 and w.height > 1, "world.width and world.height must exceed 1 m"),
         (0 < w.dt <= 1.0, "world.dt must be in (0, 1] s"),
-        (abs(round(1 / w.dt) * w.dt - 1.0) < 1e-9, "world.dt must divide one second"),
+        (w.dt > 0 and abs(round(1 / w.dt) * w.dt - 1.0) < 1e-9, "world.dt must divide one second"),
         (w.robots >= 0, "world.robots must be >= 0"),
         (len(set(w.names())) == len(w.names()), "world.robot_names must be unique"),
         (w.robot.max_v > 0 and w.robot.max_w > 0, "robot speed limits must be positive"),

@@ -276,7 +276,8 @@ def decode(cls: type[M], data: bytes | bytearray | memoryview) -> M:
         raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
     if type(obj) is not dict:
         raise MessageError("payload is not a msgpack map")
-    if obj.get("_v") != SCHEMA_VERSION:
+    version = obj.get("_v")
+    if type(version) is not int or version != SCHEMA_VERSION:
         raise MessageError(f"schema version {obj.get('_v')!r}, expected {SCHEMA_VERSION}")
     if obj.get("_t") != cls.KIND:
         raise MessageError(f"message kind {obj.get('_t')!r}, expected {cls.KIND!r}")
@@ -431,6 +432,9 @@ class RobotStatus(Message):
     yaw: float
     levels: tuple[float, ...]
     commanded: bool  # a command arrived within the watchdog period
+
+    def check(self) -> None:
+        _require(all(0.0 <= x <= 1.0 for x in self.levels), "robot_status: level outside [0, 1]")
 
 
 @message

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from swarm.keys import WorldKeys
-from swarm.messages import MessageError, RobotStatus, WorldState, decode
+from swarm.messages import MessageError, Odometry, RobotStatus, WorldState, decode
 from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint, open_session
 
 DEADLINE_S = 120.0
@@ -73,6 +73,7 @@ class Observer:
         self.entities: list[Any] = []
         self.status: dict[str, list[RobotStatus]] = {}
         self.world_states: list[WorldState] = []
+        self.odom: dict[str, list[Odometry]] = {}
         self.agents: set[str] = set()
         self.sim_alive = False
         k = self.keys
@@ -93,6 +94,10 @@ class Observer:
             )
         )
 
+    def watch_odometry(self, robot: str) -> None:
+        key = self.keys.robot(robot).odom
+        self.entities.append(self.session.declare_subscriber(key, self.inbox.callback("odom")))
+
     def declare_observer_token(self, name: str = "test") -> None:
         self.entities.append(
             self.session.liveliness().declare_token(self.keys.alive_observer(name))
@@ -106,6 +111,8 @@ class Observer:
         try:
             if item.tag == "status" and name:
                 self.status.setdefault(name, []).append(decode(RobotStatus, item.payload))
+            elif item.tag == "odom" and name:
+                self.odom.setdefault(name, []).append(decode(Odometry, item.payload))
             elif item.tag == "world":
                 self.world_states.append(decode(WorldState, item.payload))
             elif item.tag == "agent" and name:

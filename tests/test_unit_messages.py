@@ -1,0 +1,602 @@
+"""Unit tests of the message schemas (msgpack encoding, strict decoding) and the config."""
+
+from __future__ import annotations
+
+import math
+
+import msgpack
+import pytest
+
+from swarm.config import (
+    ConfigError,
+    Station,
+    SwarmConfig,
+    load_config,
+    with_robots,
+)
+from swarm.messages import (
+    MESSAGE_TYPES,
+    SCHEMA_VERSION,
+    Clock,
+    Fiducial,
+    Fiducials,
+    MessageError,
+    Odometry,
+    Power,
+    RobotEvent,
+    RobotStatus,
+    SenseFrame,
+    SonarGeometry,
+    SonarPose,
+    SonarScan,
+    TaskCommand,
+    TaskState,
+    Telemetry,
+    VelocityCommand,
+    WorldState,
+    decode,
+    decode_any,
+)
+
+ODOM = Odometry(1.5, 2.0, 3.0, -0.5, 0.25, -0.1)
+SONAR = SonarScan(1.5, (0.5, 5.0, 1.25))
+FIDS = Fiducials(
+    1.5,
+    (Fiducial("station_R", 1, 2.0, 0.5), Fiducial("robot", -1, 1.0, -3.0)),
+)
+POWER = Power(1.5, ("R", "B"), (0.5, 1.0), (True, False))
+TASK = TaskState(1.5, True, False, 3.0)
+
+SAMPLES = {
+    "clock": Clock(15, 1.5),
+    "world_state": WorldState(
+        "running", 0, 0.0, 42, 0.1, ("r0", "r1"), "lockstep", {"name": "paper", "robots": 2}
+    ),
+    "odometry": ODOM,
+    "sonar": SONAR,
+    "sonar_geometry": SonarGeometry(
+        (SonarPose(0.22, 0.04, 0.17), SonarPose(0.22, -0.04, -0.17)), 0.0, 5.0, 0.26
+    ),
+    "fiducials": FIDS,
+    "power": POWER,
+    "task_state": TASK,
+    "robot_status": RobotStatus(1.5, True, 10.0, 2.0, 1, 5.0, 1.0, 2.0, 0.1, (0.5, 0.6), True),
+    "robot_event": RobotEvent(1.5, "death", 1, 10.0, 2.0, 1.0, 2.0),
+    "sense": SenseFrame(15, 1.5, ODOM, SONAR, FIDS, POWER, TASK, 1.5, 0),
+    "cmd_vel": VelocityCommand(15, 0.5, -0.2),
+    "cmd_task": TaskCommand(15, True),
+    "telemetry": Telemetry(
+        15, 1.5, "rl", 4, "work", True, 0.5, (0.3, 0.4), 1.0, 0.3, 5, (0.0,) * 27, False
+    ),
+}
+
+
+def unpack(msg) -> dict:
+    return msgpack.unpackb(msg.encode(), raw=False)
+
+
+def pack(obj) -> bytes:
+    return msgpack.packb(obj, use_bin_type=True)
+
+
+def rejects(cls, obj, match: str | None = None) -> None:
+    with pytest.raises(MessageError, match=match):
+        decode(cls, pack(obj))
+
+
+# ---- round trips ------------------------------------------------------------------------------
+
+
+def test_samples_cover_every_kind():
+    assert set(SAMPLES) == set(MESSAGE_TYPES)
+    for kind, msg in SAMPLES.items():
+        assert kind == msg.KIND
+        assert MESSAGE_TYPES[kind] is type(msg)
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLES))
+def test_round_trip(kind):
+    msg = SAMPLES[kind]
+    data = msg.encode()
+    assert isinstance(data, bytes)
+    back = decode(type(msg), data)
+    assert back == msg
+    assert type(back) is type(msg)
+    assert back.encode() == data
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLES))
+def test_decode_any_dispatches_on_kind(kind):
+    msg = SAMPLES[kind]
+    back = decode_any(msg.encode())
+    assert type(back) is type(msg)
+    assert back == msg
+
+
+def test_wire_format_header_and_nesting():
+    obj = unpack(SAMPLES["sense"])
+    assert obj["_v"] == SCHEMA_VERSION == 1
+    assert obj["_t"] == "sense"
+    assert obj["odom"] == {"time": 1.5, "x": 2.0, "y": 3.0, "yaw": -0.5, "v": 0.25, "w": -0.1}
+    assert "_t" not in obj["odom"]
+    assert obj["fiducials"]["detections"][1] == {
+        "kind": "robot",
+        "id": -1,
+        "range": 1.0,
+        "bearing": -3.0,
+    }
+
+
+def test_decoded_tuples_and_floats():
+    obj = unpack(ODOM)
+    obj["x"] = 2  # an integer is a fine number
+    back = decode(Odometry, pack(obj))
+    assert back.x == 2.0 and type(back.x) is float
+    scan = decode(SonarScan, SONAR.encode())
+    assert isinstance(scan.ranges, tuple)
+
+
+def test_empty_tuples_round_trip():
+    msg = Fiducials(0.0, ())
+    assert decode(Fiducials, msg.encode()) == msg
+
+
+# ---- rejections -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("data", [b"\xc1", b"", b"\x92\x01", b"\xde\x00"])
+def test_reject_non_msgpack(data):
+    with pytest.raises(MessageError):
+        decode(Clock, data)
+    with pytest.raises(MessageError):
+        decode_any(data)
+
+
+@pytest.mark.parametrize("payload", [[1, 2], 3, "clock", None])
+def test_reject_msgpack_that_is_not_a_map(payload):
+    with pytest.raises(MessageError):
+        decode(Clock, pack(payload))
+    with pytest.raises(MessageError):
+        decode_any(pack(payload))
+
+
+@pytest.mark.parametrize("extra", [b"\x00", b"\xc0", SAMPLES["clock"].encode()])
+def test_reject_trailing_bytes(extra):
+    data = SAMPLES["clock"].encode() + extra
+    with pytest.raises(MessageError):
+        decode(Clock, data)
+    with pytest.raises(MessageError):
+        decode_any(data)
+
+
+@pytest.mark.parametrize("version", [0, 2, -1, "1", None, [1]])
+def test_reject_wrong_schema_version(version):
+    obj = unpack(SAMPLES["clock"])
+    obj["_v"] = version
+    rejects(Clock, obj, "schema version")
+    with pytest.raises(MessageError):
+        decode_any(pack(obj))
+
+
+def test_reject_missing_schema_version():
+    obj = unpack(SAMPLES["clock"])
+    del obj["_v"]
+    rejects(Clock, obj, "schema version")
+
+
+@pytest.mark.parametrize("version", [True, 1.0])
+def test_reject_schema_version_of_wrong_type(version):
+    # the version is an integer field like any other: true and 1.0 are not version 1
+    obj = unpack(SAMPLES["clock"])
+    obj["_v"] = version
+    rejects(Clock, obj)
+
+
+def test_reject_wrong_kind():
+    with pytest.raises(MessageError, match="kind"):
+        decode(Clock, SAMPLES["odometry"].encode())
+    with pytest.raises(MessageError, match="kind"):
+        decode(SenseFrame, SAMPLES["power"].encode())
+    obj = unpack(SAMPLES["clock"])
+    del obj["_t"]
+    rejects(Clock, obj, "kind")
+    with pytest.raises(MessageError, match="kind"):
+        decode_any(pack(obj))
+
+
+@pytest.mark.parametrize("kind", ["bogus", "", 7, None])
+def test_decode_any_rejects_unknown_kind(kind):
+    obj = unpack(SAMPLES["clock"])
+    obj["_t"] = kind
+    with pytest.raises(MessageError, match="unknown message kind"):
+        decode_any(pack(obj))
+
+
+@pytest.mark.parametrize(
+    ("kind", "name"),
+    [(k, f) for k, m in sorted(SAMPLES.items()) for f in m.__dataclass_fields__],
+)
+def test_reject_missing_field(kind, name):
+    obj = unpack(SAMPLES[kind])
+    del obj[name]
+    rejects(type(SAMPLES[kind]), obj, "missing field")
+
+
+@pytest.mark.parametrize("kind", sorted(SAMPLES))
+def test_reject_extra_top_level_field(kind):
+    obj = unpack(SAMPLES[kind])
+    obj["bogus"] = 1
+    rejects(type(SAMPLES[kind]), obj, "unknown field 'bogus'")
+
+
+@pytest.mark.parametrize(
+    ("kind", "path"),
+    [
+        ("sense", ("odom",)),
+        ("sense", ("power",)),
+        ("sense", ("fiducials",)),
+        ("sense", ("fiducials", "detections", 0)),
+        ("fiducials", ("detections", 1)),
+        ("sonar_geometry", ("poses", 0)),
+    ],
+)
+def test_reject_extra_nested_field(kind, path):
+    obj = unpack(SAMPLES[kind])
+    node = obj
+    for step in path:
+        node = node[step]
+    node["bogus"] = 0.0
+    rejects(type(SAMPLES[kind]), obj, "unknown field 'bogus'")
+
+
+def test_reject_missing_nested_field():
+    obj = unpack(SAMPLES["sense"])
+    del obj["fiducials"]["detections"][0]["bearing"]
+    rejects(SenseFrame, obj, "missing field 'bearing'")
+    obj = unpack(SAMPLES["sense"])
+    del obj["task"]["points"]
+    rejects(SenseFrame, obj, "missing field 'points'")
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+@pytest.mark.parametrize(
+    ("kind", "path"),
+    [
+        ("odometry", ("x",)),
+        ("clock", ("time",)),
+        ("sonar", ("ranges", 0)),
+        ("power", ("levels", 1)),
+        ("sense", ("odom", "yaw")),
+        ("sense", ("fiducials", "detections", 0, "bearing")),
+        ("cmd_vel", ("v",)),
+        ("telemetry", ("q", 5)),
+    ],
+)
+def test_reject_non_finite_floats(kind, path, bad):
+    obj = unpack(SAMPLES[kind])
+    node = obj
+    for step in path[:-1]:
+        node = node[step]
+    node[path[-1]] = bad
+    rejects(type(SAMPLES[kind]), obj, "finite")
+
+
+@pytest.mark.parametrize(
+    ("kind", "name", "value"),
+    [
+        ("odometry", "x", "1.0"),  # string for float
+        ("odometry", "x", True),  # bool for float
+        ("odometry", "x", None),
+        ("odometry", "x", [1.0]),
+        ("clock", "tick", 1.0),  # float for int
+        ("clock", "tick", True),  # bool for int
+        ("clock", "tick", "1"),
+        ("robot_status", "deaths", False),
+        ("cmd_task", "on", 1),  # int for bool
+        ("cmd_task", "on", "true"),
+        ("task_state", "in_area", 0.0),
+        ("robot_event", "event", 1),  # int for string
+        ("telemetry", "mode", ["rl"]),
+        ("sonar", "ranges", 1.0),  # number for array
+        ("sonar", "ranges", "5.0"),
+        ("power", "resources", "RB"),
+        ("world_state", "info", [1, 2]),  # array for map
+        ("sense", "odom", 1.0),  # number for nested message
+        ("sense", "power", [0.5, 0.5]),
+    ],
+)
+def test_reject_wrong_types(kind, name, value):
+    obj = unpack(SAMPLES[kind])
+    obj[name] = value
+    rejects(type(SAMPLES[kind]), obj, "expected")
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("levels", ["0.5", 0.5]), ("levels", [True, 0.5]), ("refilling", [1, 0])],
+)
+def test_reject_wrong_item_types(name, value):
+    obj = unpack(POWER)
+    obj[name] = value
+    rejects(Power, obj, "expected")
+
+
+def test_reject_long_string():
+    obj = unpack(SAMPLES["robot_event"])
+    obj["event"] = "x" * 300
+    rejects(RobotEvent, obj, "longer than 256")
+
+
+@pytest.mark.parametrize("levels", [[1.5, 0.5], [0.5, -0.01], [1.0000001, 1.0]])
+def test_reject_power_levels_outside_unit_interval(levels):
+    obj = unpack(POWER)
+    obj["levels"] = levels
+    rejects(Power, obj, r"level outside \[0, 1\]")
+    nested = unpack(SAMPLES["sense"])
+    nested["power"]["levels"] = levels
+    rejects(SenseFrame, nested, r"level outside \[0, 1\]")
+
+
+def test_power_levels_at_the_bounds_are_fine():
+    msg = Power(0.0, ("R", "B"), (0.0, 1.0), (False, False))
+    assert decode(Power, msg.encode()) == msg
+
+
+@pytest.mark.parametrize("levels", [[1.5, 0.5], [0.5, -0.01]])
+def test_reject_robot_status_levels_outside_unit_interval(levels):
+    # RobotStatus carries the same levels as Power and must validate them the same way
+    obj = unpack(SAMPLES["robot_status"])
+    obj["levels"] = levels
+    rejects(RobotStatus, obj)
+
+
+def test_reject_power_length_mismatch():
+    obj = unpack(POWER)
+    obj["refilling"] = [True]
+    rejects(Power, obj, "differ in length")
+
+
+@pytest.mark.parametrize("ranges", [[-0.1], [1.0, -1e-9, 2.0]])
+def test_reject_negative_sonar_range(ranges):
+    obj = unpack(SONAR)
+    obj["ranges"] = ranges
+    rejects(SonarScan, obj, "negative range")
+    nested = unpack(SAMPLES["sense"])
+    nested["sonar"]["ranges"] = ranges
+    rejects(SenseFrame, nested, "negative range")
+
+
+def test_reject_negative_fiducial_range():
+    obj = unpack(FIDS)
+    obj["detections"][0]["range"] = -1.0
+    rejects(Fiducials, obj, "negative range")
+
+
+@pytest.mark.parametrize("state", ["paused", "", "RUNNING"])
+def test_reject_unknown_world_state(state):
+    obj = unpack(SAMPLES["world_state"])
+    obj["state"] = state
+    rejects(WorldState, obj, "unknown world state")
+
+
+def test_world_state_ended_is_fine():
+    obj = unpack(SAMPLES["world_state"])
+    obj["state"] = "ended"
+    assert decode(WorldState, pack(obj)).state == "ended"
+
+
+def test_reject_unknown_robot_event():
+    obj = unpack(SAMPLES["robot_event"])
+    obj["event"] = "born"
+    rejects(RobotEvent, obj, "unknown robot event")
+
+
+def test_decode_accepts_bytearray_and_memoryview():
+    data = SAMPLES["cmd_vel"].encode()
+    assert decode(VelocityCommand, bytearray(data)) == SAMPLES["cmd_vel"]
+    assert decode(VelocityCommand, memoryview(data)) == SAMPLES["cmd_vel"]
+
+
+def test_reject_binary_payloads_in_fields():
+    obj = unpack(SAMPLES["robot_event"])
+    obj["event"] = b"death"
+    with pytest.raises(MessageError):
+        decode(RobotEvent, pack(obj))
+
+
+# ---- config ------------------------------------------------------------------------------
+
+
+PAPER = load_config("paper")
+
+
+def test_paper_world_defaults():
+    w = PAPER.world
+    assert (w.width, w.height) == (8.0, 6.0)
+    assert w.robots == 3
+    assert w.names() == ("r0", "r1", "r2")
+    assert w.dt == 0.1
+    assert w.stations == (
+        Station("R", 0.0, 6.0, 0.5, 0.10),
+        Station("R", 0.0, 0.0, 0.5, 0.10),
+        Station("B", 8.0, 3.0, 0.5, 0.10),
+    )
+    ta = w.task_area
+    assert (ta.x, ta.y, ta.radius, ta.points_per_s) == (0.0, 3.0, 0.75, 1.0)
+    r = w.robot
+    assert (r.length, r.width, r.mass) == (0.44, 0.38, 23.0)
+    assert r.max_v == 0.5 and r.max_w == pytest.approx(math.radians(90))
+    assert r.sonar_angles_deg == (-90.0, -50.0, -30.0, -10.0, 10.0, 30.0, 50.0, 90.0)
+    assert (r.sonar_min, r.sonar_max, r.sonar_cone_deg) == (0.0, 5.0, 15.0)
+    assert r.fiducial_range == 8.0 and r.fiducial_fov_deg == 360.0
+    assert (w.resources.consumption_min, w.resources.consumption_max) == (0.010, 0.020)
+    assert w.resources.initial_level == 1.0
+    lc = PAPER.learning
+    assert lc.gamma == 0.1
+    assert lc.epsilon0 == 0.3
+    assert lc.epsilon_decay == 0.999
+    assert lc.full_level == 0.95
+    assert lc.action_timeout_s == 60.0
+    assert (lc.reward_work, lc.reward_below, lc.reward_refuel) == (0.01, 0.01, 5.0)
+    assert (lc.threshold_min, lc.threshold_max) == (0.1, 0.9)
+    ex = PAPER.exchange
+    assert ex.period_s == 30.0
+    assert ex.radius == 1.5
+    assert ex.beta == 0.2
+    assert (ex.sigma2_scale, ex.sigma2_decay) == (0.2, 100.0)
+
+
+def test_paper_file_matches_builtin_defaults():
+    assert SwarmConfig().validate() == PAPER
+
+
+def write(tmp_path, text: str):
+    path = tmp_path / "world.toml"
+    path.write_text(text)
+    return path
+
+
+def test_partial_file_keeps_defaults(tmp_path):
+    cfg = load_config(write(tmp_path, "[learning]\ngamma = 0.2\n"))
+    assert cfg.learning.gamma == 0.2
+    assert cfg.learning.full_level == 0.95
+    assert cfg.world == SwarmConfig().world
+    cfg = load_config(write(tmp_path, "[world]\nwidth = 10\n"))  # an integer is a number
+    assert cfg.world.width == 10.0 and type(cfg.world.width) is float
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[world]\nspeed = 3\n", "world.speed"),
+        ("[world.robot]\nmax_speed = 1.0\n", "world.robot.max_speed"),
+        ("[learning]\nalpha = 0.5\n", "learning.alpha"),
+        ("[bogus]\nx = 1\n", "bogus"),
+        (
+            '[[world.stations]]\nresource = "R"\nx = 0.0\ny = 0.0\ncolour = "red"\n',
+            r"world.stations\[0\].colour",
+        ),
+    ],
+)
+def test_unknown_key_raises(tmp_path, text, field):
+    with pytest.raises(ConfigError, match=f"unknown key {field}"):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ('[world]\nrobots = "3"\n', "world.robots"),
+        ("[world]\nrobots = 3.0\n", "world.robots"),
+        ("[world]\nrobots = true\n", "world.robots"),
+        ('[learning]\ngamma = "0.1"\n', "learning.gamma"),
+        ("[learning]\ngamma = true\n", "learning.gamma"),
+        ('[world.robot]\nsonar_rear = "no"\n', "world.robot.sonar_rear"),
+        ("[world]\nname = 3\n", "world.name"),
+        ("[world]\nstations = 5\n", "world.stations"),
+        ("[world]\ntask_area = 1\n", "world.task_area"),
+        ('[world.robot]\nsonar_angles_deg = [1.0, "a"]\n', r"world.robot.sonar_angles_deg\[1\]"),
+        ("[world]\nspawn_points = [[1.0, 2.0, 3.0]]\n", r"world.spawn_points\[0\]"),
+        ('[[world.stations]]\nresource = "R"\nx = "0"\ny = 0.0\n', r"world.stations\[0\].x"),
+    ],
+)
+def test_wrong_type_raises(tmp_path, text, field):
+    with pytest.raises(ConfigError, match=field):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[learning]\ngamma = nan\n", "learning.gamma"),
+        ("[world]\nwidth = inf\n", "world.width"),
+        ("[world.robot]\nmax_v = -inf\n", "world.robot.max_v"),
+        ("[exchange]\nradius = nan\n", "exchange.radius"),
+    ],
+)
+def test_non_finite_raises(tmp_path, text, field):
+    with pytest.raises(ConfigError, match=f"{field}: must be finite"):
+        load_config(write(tmp_path, text))
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("[learning]\ngamma = 1.5\n", "learning.gamma"),
+        ("[learning]\nfull_level = 0.0\n", "learning.full_level"),
+        ("[learning]\nepsilon0 = 1.2\n", "learning.epsilon0"),
+        ("[learning]\nepsilon_decay = 0.0\n", "learning.epsilon_decay"),
+        ("[learning]\naction_timeout_s = 0.0\n", "learning.action_timeout_s"),
+        ("[learning]\nthreshold_min = 0.8\nthreshold_max = 0.2\n", "threshold_min"),
+        ("[world]\ndt = 0.3\n", "world.dt"),
+        ("[world]\ndt = 0.0\n", "world.dt"),
+        ("[world]\ndt = -0.1\n", "world.dt"),
+        ("[world]\nrobots = -1\n", "world.robots"),
+        ("[world]\nwidth = 0.5\n", "world.width"),
+        ('[world]\nrobot_names = ["a", "a"]\n', "world.robot_names"),
+        ('[world]\nrobot_names = ["a/b"]\n', "robot name"),
+        ("[world.robot]\nmax_v = 0.0\n", "robot speed limits"),
+        ("[world.robot]\nwatchdog_s = 0.0\n", "robot.watchdog_s"),
+        ("[world.robot]\nsonar_max = 0.0\n", "robot.sonar_min < robot.sonar_max"),
+        ("[world.resources]\nconsumption_min = 0.5\n", "consumption_min"),
+        ("[world.resources]\ninitial_level = 1.5\n", "resources.initial_level"),
+        ("[exchange]\nbeta = 0.0\n", "exchange.beta"),
+        ("[exchange]\nperiod_s = -1.0\n", "exchange.period_s"),
+        ('[[world.stations]]\nresource = "G"\nx = 0.0\ny = 0.0\n', "station resource 'G'"),
+        (
+            '[[world.stations]]\nresource = "R"\nx = 0.0\ny = 0.0\n'
+            '[[world.stations]]\nresource = "B"\nx = 9.0\ny = 3.0\n',
+            "outside the arena",
+        ),
+        ('[[world.stations]]\nresource = "R"\nx = 0.0\ny = 0.0\n', "no station for resource B"),
+        ("[world]\nspawn_points = [[9.0, 1.0]]\n", "spawn point"),
+    ],
+)
+def test_bad_value_raises(tmp_path, text, field):
+    with pytest.raises(ConfigError, match=field):
+        load_config(write(tmp_path, text))
+
+
+def test_station_without_position_raises(tmp_path):
+    with pytest.raises(ConfigError, match="world.stations"):
+        load_config(write(tmp_path, '[[world.stations]]\nresource = "R"\n'))
+
+
+def test_not_toml_raises(tmp_path):
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_config(write(tmp_path, "[world\nwidth = = 3\n"))
+
+
+def test_missing_file_raises(tmp_path):
+    with pytest.raises(ConfigError, match="no world file"):
+        load_config(tmp_path / "nowhere.toml")
+    with pytest.raises(ConfigError, match="no world file"):
+        load_config("no-such-world")
+
+
+def test_config_error_is_a_value_error():
+    assert issubclass(ConfigError, ValueError)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 12])
+def test_with_robots_names(n):
+    cfg = with_robots(PAPER, n)
+    assert cfg.world.robots == n
+    assert cfg.world.names() == tuple(f"r{i}" for i in range(n))
+    assert load_config("paper", robots=n).world.names() == cfg.world.names()
+    # nothing else changes
+    assert cfg.learning == PAPER.learning
+    assert cfg.world.stations == PAPER.world.stations
+
+
+def test_with_robots_keeps_given_names(tmp_path):
+    cfg = load_config(write(tmp_path, '[world]\nrobots = 2\nrobot_names = ["ann", "bob"]\n'))
+    assert cfg.world.names() == ("ann", "bob")
+    assert with_robots(cfg, 4).world.names() == ("ann", "bob", "r2", "r3")
+    assert with_robots(cfg, 1).world.names() == ("ann",)
+    assert with_robots(cfg, 2).world.names() == ("ann", "bob")
+
+
+def test_with_robots_validates():
+    with pytest.raises(ConfigError, match="world.robots"):
+        with_robots(PAPER, -1)
