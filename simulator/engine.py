@@ -212,6 +212,7 @@ class Engine:
 
     def set_actuator(self, index: int, on: bool) -> None:
         self.actuator[index] = bool(on)
+        self._observation = None
 
     # ---- the step -------------------------------------------------------------------------
 
@@ -277,16 +278,19 @@ class Engine:
 
     # ---- outputs --------------------------------------------------------------------------
 
-    def observe(self) -> dict[str, np.ndarray]:
-        """Every robot's sonar and fiducial readings for the current state (cached)."""
+    def observe(self) -> dict[str, list]:
+        """Every robot's readings for the current state, as plain lists (cached per tick).
+
+        Computed for all robots at once with numpy, then turned into Python lists in one
+        go: building each robot's messages from lists is much cheaper than indexing arrays.
+        """
         if self._observation is not None and self._observation[0] == self.tick:
             return self._observation[1]
         m = self.model
         n = len(self.names)
         segs = box_segments(self.pos, self.yaw, m.length, m.width)
-        seg_owner = np.repeat(np.arange(n), 4)
         all_segs = np.concatenate([self.arena.walls, segs]) if n else self.arena.walls
-        owners = np.concatenate([np.full(len(self.arena.walls), -1), seg_owner])
+        owners = np.concatenate([np.full(len(self.arena.walls), -1), np.repeat(np.arange(n), 4)])
         sonar = sonar_ranges(
             self.pos,
             self.yaw,
@@ -298,56 +302,55 @@ class Engine:
             m.sonar_min,
             m.sonar_max,
         )
-        mr, mb = range_bearing(self.pos, self.yaw, self.arena.marker_xy)
-        rr, rb = range_bearing(self.pos, self.yaw, self.pos)
+        targets = np.concatenate([self.arena.marker_xy, self.pos])
+        rng, bearing = range_bearing(self.pos, self.yaw, targets)
+        yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
         obs = {
-            "sonar": sonar,
-            "marker_range": mr,
-            "marker_bearing": mb,
-            "robot_range": rr,
-            "robot_bearing": rb,
+            "sonar": sonar.tolist(),
+            "range": rng.tolist(),
+            "bearing": bearing.tolist(),
+            "pose": np.column_stack([self.pos, yaw]).tolist(),
+            "motor": self.motor.tolist(),
+            "levels": self.resources.levels.tolist(),
+            "refilling": self.last_step.refilling.tolist(),
+            "in_task": self.resources.in_task_area(self.pos).tolist(),
+            "actuator": self.actuator.tolist(),
         }
         self._observation = (self.tick, obs)
         return obs
 
     def odometry(self, i: int) -> Odometry:
-        yaw = _wrap(float(self.yaw[i]))
-        return Odometry(
-            self.time,
-            float(self.pos[i, 0]),
-            float(self.pos[i, 1]),
-            yaw,
-            float(self.motor[i, 0]),
-            float(self.motor[i, 1]),
-        )
+        obs = self.observe()
+        x, y, yaw = obs["pose"][i]
+        v, w = obs["motor"][i]
+        return Odometry(self.time, x, y, yaw, v, w)
 
     def sonar(self, i: int) -> SonarScan:
-        return SonarScan(self.time, tuple(self.observe()["sonar"][i].tolist()))
+        return SonarScan(self.time, tuple(self.observe()["sonar"][i]))
 
     def fiducials(self, i: int) -> Fiducials:
         obs = self.observe()
         reach = self.model.fiducial_range
-        half_fov = math.radians(self.model.fiducial_fov_deg) / 2
+        half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
         found = []
-        mr, mb = obs["marker_range"][i].tolist(), obs["marker_bearing"][i].tolist()
-        for marker, r, b in zip(self.arena.markers, mr, mb):
-            if r <= reach and abs(b) <= half_fov + 1e-9:
-                found.append(Fiducial(marker.kind, marker.id, r, b))
-        rr, rb = obs["robot_range"][i].tolist(), obs["robot_bearing"][i].tolist()
-        for j, (r, b) in enumerate(zip(rr, rb)):
-            if j != i and r <= reach and abs(b) <= half_fov + 1e-9:
-                found.append(Fiducial("robot", -1, r, b))
+        ranges, bearings = obs["range"][i], obs["bearing"][i]
+        markers = self.arena.markers
+        for k, (r, b) in enumerate(zip(ranges, bearings)):
+            if r <= reach and -half_fov <= b <= half_fov:
+                if k < len(markers):
+                    found.append(Fiducial(markers[k].kind, markers[k].id, r, b))
+                elif k - len(markers) != i:
+                    found.append(Fiducial("robot", -1, r, b))
         return Fiducials(self.time, tuple(found))
 
     def power(self, i: int) -> Power:
-        levels = tuple(self.resources.levels[i].tolist())
-        refilling = tuple(bool(x) for x in self.last_step.refilling[i])
-        return Power(self.time, RESOURCE_TYPES, levels, refilling)
+        obs = self.observe()
+        return Power(self.time, RESOURCE_TYPES, tuple(obs["levels"][i]), tuple(obs["refilling"][i]))
 
     def task_state(self, i: int) -> TaskState:
-        in_area = bool(self.resources.in_task_area(self.pos[i : i + 1])[0])
-        working = in_area and bool(self.actuator[i])
-        return TaskState(self.time, in_area, working, self.lives[i].points)
+        obs = self.observe()
+        in_area = obs["in_task"][i]
+        return TaskState(self.time, in_area, in_area and obs["actuator"][i], self.lives[i].points)
 
     def sense(self, i: int) -> SenseFrame:
         life = self.lives[i]

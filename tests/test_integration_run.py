@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -158,3 +159,52 @@ def test_bad_world_file_is_a_clear_error(tmp_path):
     done = swarm_run(tmp_path / "x", "--world", str(world))
     assert done.returncode == 2
     assert "world.width" in done.stderr and "Traceback" not in done.stderr
+
+
+def _gone(pid: int) -> bool:
+    status = Path(f"/proc/{pid}/status")
+    try:
+        return "zombie" in status.read_text()
+    except FileNotFoundError:
+        return True
+
+
+def test_children_die_with_a_killed_run(tmp_path):
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "run",
+            "--no-progress",
+            "--out",
+            str(tmp_path / "k"),
+            "--duration",
+            "7200",
+            "--log-level",
+            "info",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    children: list[int] = []
+    try:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if "world is running" in line:
+                children = _children(proc.pid)
+                break
+        assert len(children) == 4
+        watchers = {pid: os.pidfd_open(pid) for pid in children}  # readable once it exits
+        proc.kill()  # SIGKILL: no chance to clean up; the children must notice by themselves
+        proc.wait(timeout=30)
+        for pid, fd in watchers.items():
+            ready, _, _ = select.select([fd], [], [], 60)
+            os.close(fd)
+            assert ready, f"child {pid} outlived its killed parent"
+    finally:
+        for pid in children:
+            if not _gone(pid):
+                os.kill(pid, signal.SIGKILL)
