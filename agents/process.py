@@ -97,7 +97,6 @@ class AgentProcess:
             "agent for %s is live (mode %s, seed %d)", rk.name, self.options.mode, self.options.seed
         )
 
-        sim_seen = True
         end: tuple[int, float] | None = None
         while not self.stop_requested:
             item = self.inbox.get()
@@ -125,11 +124,9 @@ class AgentProcess:
                     log.info("world %s ended; agent for %s exits", self.keys.world, rk.name)
                     end = (state.tick, state.time)
                     break
-            elif item.tag == "sim":
-                sim_seen = item.alive
-                if not sim_seen:
-                    log.info("simulator is gone; agent for %s exits", rk.name)
-                    break
+            elif item.tag == "sim" and not item.alive:
+                log.info("simulator is gone; agent for %s exits", rk.name)
+                break
         if core.last_frame is not None:
             final = core.telemetry(core.last_frame, False, final=True, at=end)
             telemetry.put(final.encode())

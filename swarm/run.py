@@ -15,7 +15,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -58,7 +58,6 @@ class RunOptions:
     world_id: str = "run"
     progress: bool = True
     plots: bool = True
-    extra_sim_args: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -163,7 +162,6 @@ class SwarmRun:
             OBSERVER,
         ]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
-        args += o.extra_sim_args
         return start_child("sim", args, o.out / "logs")
 
     def _start_agent(self, name: str, endpoint: str) -> Child:

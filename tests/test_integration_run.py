@@ -208,3 +208,26 @@ def test_children_die_with_a_killed_run(tmp_path):
         for pid in children:
             if not _gone(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_a_world_file_with_named_robots(tmp_path):
+    world = tmp_path / "small.toml"
+    world.write_text(
+        "[world]\nname = 'small'\nwidth = 5.0\nheight = 4.0\nrobot_names = ['alpha', 'beta']\n"
+        "robots = 2\n"
+        "[[world.stations]]\nresource = 'R'\nx = 0.0\ny = 4.0\n"
+        "[[world.stations]]\nresource = 'B'\nx = 5.0\ny = 0.0\n"
+        "[world.task_area]\nx = 0.0\ny = 2.0\n"
+    )
+    out = tmp_path / "small"
+    done = swarm_run(
+        out, "--world", str(world), "--robots", "2", "--duration", "40", "--mode", "random"
+    )
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert [r["name"] for r in summary["robots"]] == ["alpha", "beta"]
+    assert summary["config"]["world"]["width"] == 5.0
+    assert summary["mode"] == "random"
+    with (out / "metrics.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert all(0 <= float(r["x"]) <= 5.0 and 0 <= float(r["y"]) <= 4.0 for r in rows)
