@@ -131,6 +131,8 @@ class AgentCore:
         self.counter.add_step(frame.task.working, below)
 
     def on_sense(self, frame: SenseFrame) -> AgentOutput:
+        if self.last_frame is None:
+            self.deaths = frame.deaths  # an agent joining an old robot: its deaths are history
         died = frame.deaths > self.deaths
         if died:
             self.deaths = frame.deaths

@@ -21,7 +21,7 @@ from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
 from swarm.messages import MessageError, SenseFrame, SonarGeometry, WorldState, decode
-from swarm.transport import Endpoints, Inbox, declare_liveliness_watch, open_session
+from swarm.transport import Endpoints, Inbound, Inbox, declare_liveliness_watch, open_session
 
 log = logging.getLogger("swarm.agent")
 
@@ -48,6 +48,8 @@ class AgentProcess:
         self.drops = DropCounter(log)
         self.stop_requested = False
         self.core: AgentCore | None = None
+        self.skipped_frames = 0
+        self.last_world_state: tuple[int, float] | None = None
 
     def request_stop(self, *_: Any) -> None:
         self.stop_requested = True
@@ -63,9 +65,11 @@ class AgentProcess:
         try:
             return self._run(session, declared)
         finally:
-            for entity in reversed(declared):
-                entity.undeclare()
-            session.close()
+            try:
+                for entity in reversed(declared):
+                    entity.undeclare()
+            finally:
+                session.close()
 
     def _run(self, session: zenoh.Session, declared: list[Any]) -> int:
         rk = self.robot
@@ -98,35 +102,31 @@ class AgentProcess:
         )
 
         end: tuple[int, float] | None = None
+        publishers = (cmd_vel, cmd_task, telemetry)
         while not self.stop_requested:
-            item = self.inbox.get()
-            if item is None:
+            first = self.inbox.get()
+            if first is None:
                 continue
-            if item.tag == "sense":
-                try:
-                    frame = decode(SenseFrame, item.payload)
-                except MessageError as exc:
-                    self.drops.drop("invalid", item.key, str(exc))
-                    continue
-                out = core.on_sense(frame)
-                if out.telemetry is not None:
-                    telemetry.put(out.telemetry.encode())
-                if out.task is not None:
-                    cmd_task.put(out.task.encode())
-                cmd_vel.put(out.velocity.encode())
-            elif item.tag == "world":
-                try:
-                    state = decode(WorldState, item.payload)
-                except MessageError as exc:
-                    self.drops.drop("invalid", item.key, str(exc))
-                    continue
-                if state.state == "ended":
+            # Whatever queued up while we were busy: answer only the newest sense frame.
+            # In lockstep there is never more than one; when an agent joins late or falls
+            # behind the real-time clock, older frames are history.
+            newest = None
+            for item in (first, *self.inbox.drain()):
+                if item.tag == "sense":
+                    if newest is not None:
+                        self.skipped_frames += 1
+                    newest = item
+                elif item.tag == "world" and self._world_ended(item.payload):
                     log.info("world %s ended; agent for %s exits", self.keys.world, rk.name)
-                    end = (state.tick, state.time)
-                    break
-            elif item.tag == "sim" and not item.alive:
-                log.info("simulator is gone; agent for %s exits", rk.name)
-                break
+                    end = self.last_world_state
+                    self.stop_requested = True
+                elif item.tag == "sim" and not item.alive:
+                    log.info("simulator is gone; agent for %s exits", rk.name)
+                    self.stop_requested = True
+            if newest is not None and not self.stop_requested:
+                self._answer(core, newest, *publishers)
+        if self.skipped_frames or self.drops.total:
+            log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
         if core.last_frame is not None:
             final = core.telemetry(core.last_frame, False, final=True, at=end)
             telemetry.put(final.encode())
@@ -157,10 +157,31 @@ class AgentProcess:
 
     def _world_ended(self, payload: bytes) -> bool:
         try:
-            return decode(WorldState, payload).state == "ended"
+            state = decode(WorldState, payload)
         except MessageError as exc:
             self.drops.drop("invalid", self.keys.world_state, str(exc))
             return False
+        self.last_world_state = (state.tick, state.time)
+        return state.state == "ended"
+
+    def _answer(
+        self, core: AgentCore, item: Inbound, cmd_vel: Any, cmd_task: Any, telemetry: Any
+    ) -> None:
+        """Decode one sense frame and publish the core's answer to it."""
+        try:
+            frame = decode(SenseFrame, item.payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", item.key, str(exc))
+            return
+        if len(frame.sonar.ranges) != len(core.sonars.cos):
+            self.drops.drop("invalid", item.key, "sonar count differs from the geometry")
+            return
+        out = core.on_sense(frame)
+        if out.telemetry is not None:
+            telemetry.put(out.telemetry.encode())
+        if out.task is not None:
+            cmd_task.put(out.task.encode())
+        cmd_vel.put(out.velocity.encode())
 
     def _ask_geometry(self, session: zenoh.Session) -> SonarGeometry | None:
         for reply in session.get(self.robot.sonar_geometry, timeout=GEOMETRY_TIMEOUT_S):

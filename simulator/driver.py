@@ -133,11 +133,13 @@ class SimDriver:
             )
             return 0
         finally:
-            for face in faces:
-                face.undeclare()
-            for entity in reversed(declared):
-                entity.undeclare()
-            session.close()
+            try:
+                for face in faces:
+                    face.undeclare()
+                for entity in reversed(declared):
+                    entity.undeclare()
+            finally:
+                session.close()
 
     def _declare(
         self, session: zenoh.Session, declared: list[Any], faces: list[_RobotFace]

@@ -249,7 +249,9 @@ class Engine:
 
     def _update_traction(self) -> None:
         """Static friction for robots that stand still, sliding friction for the others."""
-        still = ((self.motor == 0.0) & (self.target == 0.0)).all(axis=1).tolist()
+        stale = (self.time - self.last_command) > self.model.watchdog_s + 1e-9
+        stopped = (self.target == 0.0).all(axis=1) | stale
+        still = ((self.motor == 0.0).all(axis=1) & stopped).tolist()
         half_width = self.model.width / 2
         for i, hold in enumerate(still):
             if hold != self.holding[i]:

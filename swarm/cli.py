@@ -19,6 +19,7 @@ import typer
 
 from swarm import __version__
 from swarm.config import ConfigError, SwarmConfig, load_config
+from swarm.keys import check_name
 from swarm.transport import Endpoints, TransportError
 
 app = typer.Typer(
@@ -96,6 +97,14 @@ def parse_rtf(value: str) -> float | None:
     return rtf
 
 
+def world_id_ok(world_id: str) -> str:
+    try:
+        return check_name("--world-id", world_id)
+    except ValueError as exc:
+        fail(str(exc))
+        raise  # unreachable
+
+
 def get_config(world: str, robots: int | None) -> SwarmConfig:
     try:
         return load_config(world, robots)
@@ -141,6 +150,7 @@ def sim(
     die_with_parent()
     setup_logging(log_level, "sim")
     cfg = get_config(world, robots)
+    world_id_ok(world_id)
     if duration is not None and not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
     from simulator.driver import SimOptions, run_simulator
@@ -177,6 +187,7 @@ def agent(
     die_with_parent()
     setup_logging(log_level, f"agent-{robot}")
     cfg = get_config(world, robots)
+    world_id_ok(world_id)
     from agents.core import MODES
     from agents.process import AgentOptions, run_agent
 
@@ -217,6 +228,7 @@ def run(
     metrics.csv and plots to --out."""
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
+    world_id_ok(world_id)
     from agents.core import MODES
 
     if mode not in MODES:

@@ -16,6 +16,8 @@ from typing import Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
 import msgpack
 
+from swarm.config import RESOURCE_TYPES
+
 SCHEMA_VERSION = 1
 
 M = TypeVar("M", bound="Message")
@@ -403,8 +405,8 @@ class Power(Message):
 
     def check(self) -> None:
         _require(
-            len(self.levels) == len(self.resources) == len(self.refilling),
-            "power: resources, levels and refilling differ in length",
+            len(self.levels) == len(self.resources) == len(self.refilling) == len(RESOURCE_TYPES),
+            f"power: expected one level and one refilling flag for each of {RESOURCE_TYPES}",
         )
         _require(all(0.0 <= x <= 1.0 for x in self.levels), "power: level outside [0, 1]")
 
@@ -434,6 +436,7 @@ class RobotStatus(Message):
     commanded: bool  # a command arrived within the watchdog period
 
     def check(self) -> None:
+        _require(len(self.levels) == len(RESOURCE_TYPES), "robot_status: wrong number of levels")
         _require(all(0.0 <= x <= 1.0 for x in self.levels), "robot_status: level outside [0, 1]")
 
 
@@ -501,3 +504,12 @@ class Telemetry(Message):
     updates: int
     q: tuple[float, ...]  # the Q-table, row-major (9 states x 3 actions)
     final: bool  # the last sample before the agent exits
+
+    def check(self) -> None:
+        _require(0 <= self.state < 9, "telemetry: state outside 0..8")
+        _require(len(self.thresholds) == len(RESOURCE_TYPES), "telemetry: wrong thresholds")
+        _require(
+            all(0.0 <= t <= 1.0 for t in self.thresholds), "telemetry: threshold outside [0, 1]"
+        )
+        _require(len(self.q) == 27, "telemetry: the Q-table has 9 x 3 values")
+        _require(self.updates >= 0, "telemetry: negative update count")

@@ -80,6 +80,16 @@ class Metrics:
         if rec is not None:
             rec.events.append(event)
 
+    def complete(self, end_time: float, agents: set[str]) -> bool:
+        """Every robot's status at ``end_time`` and the final telemetry of ``agents`` are in."""
+        for name, rec in self.robots.items():
+            st = rec.final_status
+            if st is None or st.time < end_time - 1e-9:
+                return False
+            if name in agents and (rec.final_telemetry is None or not rec.final_telemetry.final):
+                return False
+        return True
+
     @property
     def sim_time(self) -> float:
         times = [r.final_status.time for r in self.robots.values() if r.final_status]
@@ -95,8 +105,10 @@ class Metrics:
 
     def rows(self) -> list[dict[str, Any]]:
         """One row per robot per simulated second, in time then robot order."""
-        ticks = sorted({t for r in self.robots.values() for t in r.status})
+        per_second = round(1 / self.dt)
+        ticks = sorted({t for r in self.robots.values() for t in r.status if t % per_second == 0})
         out = []
+        last = ticks[-1] if ticks else -1
         for tick in ticks:
             for name in self.names:
                 rec = self.robots[name]
@@ -104,6 +116,10 @@ class Metrics:
                 if st is None:
                     continue
                 tel = rec.telemetry.get(tick)
+                if tel is None and tick == last and rec.final_telemetry is not None:
+                    # The agent's last word, stamped with the end of the world or, when the
+                    # simulator's token went before its "ended" arrived, with its last frame.
+                    tel = rec.final_telemetry if rec.final_telemetry.final else None
                 out.append(
                     {
                         "time": round(st.time, 6),

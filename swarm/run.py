@@ -46,6 +46,10 @@ class RunError(RuntimeError):
     """The run could not start or its simulator failed."""
 
 
+class StartInterrupted(RunError):
+    """A stop came before the world started: there is nothing to write but the summary."""
+
+
 @dataclass
 class RunOptions:
     robots: int = 3
@@ -121,6 +125,7 @@ class SwarmRun:
         self.ended = False
         self.started_wall: float | None = None
         self.ended_wall: float | None = None
+        self.end_time: float | None = None
         self.live_agents: set[str] = set()
         self.sim_live = False
 
@@ -185,12 +190,13 @@ class SwarmRun:
         o.out.mkdir(parents=True, exist_ok=True)
         endpoint = loopback_endpoint(free_port())
         wall0 = time.monotonic()
-        sim = self._start_sim(endpoint)
-        self.children.append(sim)
-        session = open_session(Endpoints(connect=(endpoint,)))
         declared: list[Any] = []
         progress = None
+        session = None
         try:
+            sim = self._start_sim(endpoint)
+            self.children.append(sim)
+            session = open_session(Endpoints(connect=(endpoint,)))
             k = self.keys
             for key, tag in (
                 (k.all_status, "status"),
@@ -201,23 +207,32 @@ class SwarmRun:
                 declared.append(session.declare_subscriber(key, self.inbox.callback(tag)))
             declared.append(declare_liveliness_watch(session, k.alive_sim, self.inbox, "sim"))
             declared.append(declare_liveliness_watch(session, k.alive_agents, self.inbox, "agent"))
-            self._wait(lambda: self.sim_live, "the simulator to start", [sim])
-            for name in self.names:
-                self.children.append(self._start_agent(name, endpoint))
-            self._wait(
-                lambda: self.live_agents >= set(self.names), "every agent to start", self.children
-            )
-            # Every agent is linked to us: now the simulator may start stepping.
-            declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
-            progress = _Progress(o.duration) if o.progress else None
-            self._follow(sim, progress)
+            try:
+                self._wait(lambda: self.sim_live, "the simulator to start", [sim])
+                for name in self.names:
+                    self.children.append(self._start_agent(name, endpoint))
+                self._wait(
+                    lambda: self.live_agents >= set(self.names),
+                    "every agent to start",
+                    self.children,
+                )
+            except StartInterrupted as exc:
+                log.warning("%s", exc)
+            else:
+                # Every agent is linked to us: now the simulator may start stepping.
+                declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
+                progress = _Progress(o.duration) if o.progress else None
+                self._follow(sim, progress)
         finally:
             if progress is not None:
                 progress.close()
             stop_children(self.children)
-            for entity in reversed(declared):
-                entity.undeclare()
-            session.close()
+            try:
+                for entity in reversed(declared):
+                    entity.undeclare()
+            finally:
+                if session is not None:
+                    session.close()
         wall_total = time.monotonic() - wall0
         return self._finish(wall_total)
 
@@ -225,7 +240,7 @@ class SwarmRun:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not ready():
             if self.stop_requested:
-                raise RunError(f"stopped while waiting for {what}")
+                raise StartInterrupted(f"stopped while waiting for {what}")
             for child in watch:
                 if not child.alive():
                     raise RunError(
@@ -267,17 +282,26 @@ class SwarmRun:
             if self.metrics.sim_time >= next_report:
                 log.info("simulated %.0f s", self.metrics.sim_time)
                 next_report += REPORT_EVERY_S
-        # After the end: the agents send a last telemetry sample, then exit.
+        self._collect_the_end()
+
+    def _collect_the_end(self) -> None:
+        """Wait for the last samples: every robot's final status and the final telemetry of
+        every agent that ends cleanly. Zenoh delivers each subscription in order, but the
+        subscriptions independently, so "ended" may overtake the last status samples."""
+        end_time = self.end_time
         deadline = time.monotonic() + END_TIMEOUT_S
-        agents = [c for c in self.children if c.name != "sim"]
         while time.monotonic() < deadline:
-            waiting = [c for c in agents if c.alive()]
-            if not waiting:
-                break
+            expected = {
+                c.name
+                for c in self.children
+                if c.name != "sim" and (c.alive() or c.process.returncode == 0)
+            }
+            if end_time is not None and self.metrics.complete(end_time, expected):
+                return
             item = self.inbox.get(timeout=0.1)
             if item is not None:
                 self._handle(item)
-        self._drain_for(0.2)
+        log.warning("the last samples did not all arrive within %.0f s", END_TIMEOUT_S)
 
     def _drain_for(self, seconds: float) -> None:
         """Take what is already on its way (samples of processes that just exited)."""
@@ -307,6 +331,7 @@ class SwarmRun:
                     log.info("world is running (%d robots, %s)", len(self.names), self.options.mode)
                 elif state.state == "ended":
                     self.ended_wall = time.monotonic()
+                    self.end_time = state.time
                     self.ended = True
             elif tag == "sim":
                 self.sim_live = item.alive

@@ -61,6 +61,9 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
             cfg = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError
             raise TransportError(f"{path}: not a valid Zenoh configuration: {exc}") from None
+        if "multicast" not in path.read_text():
+            # Our defaults keep multicast scouting off; a file must ask for it by name.
+            cfg.insert_json5("scouting/multicast/enabled", "false")
         if endpoints.listen:
             cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
         if endpoints.connect:
@@ -135,6 +138,15 @@ class Inbox:
 
     def wake(self, tag: str = "wake") -> None:
         self._queue.put(Inbound(tag, "", b"", True))
+
+    def drain(self) -> list[Inbound]:
+        """Everything queued right now, without blocking."""
+        items = []
+        while True:
+            try:
+                items.append(self._queue.get_nowait())
+            except queue.Empty:
+                return items
 
     def get(self, timeout: float | None = None) -> Inbound | None:
         try:

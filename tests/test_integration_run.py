@@ -84,6 +84,11 @@ def test_another_seed_gives_other_numbers(two_runs, tmp_path):
     a = json.loads((two_runs[0] / "summary.json").read_text())
     c = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert [r["thresholds"] for r in a["robots"]] != [r["thresholds"] for r in c["robots"]]
+    # The world's draws differ too: spawn points, hence the first positions.
+    first = lambda out: (out / "metrics.csv").read_text().splitlines()[1:4]  # noqa: E731
+    assert [row.split(",")[12:14] for row in first(two_runs[0])] != [
+        row.split(",")[12:14] for row in first(tmp_path / "c")
+    ]
 
 
 def _children(pid: int) -> list[int]:

@@ -27,7 +27,7 @@ def start_agent(procs, name, endpoint, world_id, robot, *extra):
 
 def test_world_carries_on_when_an_agent_is_killed_and_waits_again_when_it_returns(procs):
     ep, wid = new_endpoint(), "kill"
-    start_sim(procs, ep, wid, "--duration", "120")
+    start_sim(procs, ep, wid)  # runs until stopped
     obs = Observer(ep, wid)
     obs.watch_odometry("r1")
     try:
@@ -40,13 +40,17 @@ def test_world_carries_on_when_an_agent_is_killed_and_waits_again_when_it_return
         procs.wait("r1")
         obs.wait_for(lambda: "r1" not in obs.agents, "r1's token to go")
         # The world keeps stepping without r1; its robot stops by the watchdog.
-        killed_at = obs.sim_time("r0")
-        obs.wait_for(lambda: obs.sim_time("r0") >= killed_at + 10.0, "10 s without r1")
-        late = [s for s in obs.status["r1"] if s.time >= killed_at + 2.0]
-        assert late and not any(s.commanded for s in late)
-        stopped = [o for o in obs.odom["r1"] if o.time >= killed_at + 2.0]
+        seen_at = obs.sim_time("r0")
+        obs.wait_for(lambda: obs.sim_time("r0") >= seen_at + 10.0, "10 s without r1")
+        unattended = [s.time for s in obs.status["r1"] if not s.commanded and s.time > 1.0]
+        assert unattended, "r1's status must say it gets no commands"
+        # The last command came at most 1.5 s before the first uncommanded status; 0.6 s of
+        # watchdog and at most 1.7 s of braking later the wheels stand still.
+        stop_by = unattended[0] + 2.0
+        assert all(not s.commanded for s in obs.status["r1"] if s.time >= unattended[0])
+        stopped = [o for o in obs.odom["r1"] if o.time >= stop_by]
         assert stopped and all(o.v == 0.0 and o.w == 0.0 for o in stopped)
-        assert any(o.v != 0.0 or o.w != 0.0 for o in obs.odom["r1"] if o.time < killed_at)
+        assert any(o.v != 0.0 or o.w != 0.0 for o in obs.odom["r1"] if o.time < unattended[0])
         # An agent for r1 comes back: the world waits for it again and it drives again.
         start_agent(procs, "r1-again", ep, wid, "r1")
         obs.wait_for(lambda: "r1" in obs.agents, "r1 back")
@@ -55,8 +59,8 @@ def test_world_carries_on_when_an_agent_is_killed_and_waits_again_when_it_return
             lambda: any(s.commanded for s in obs.status["r1"] if s.time > back_at),
             "commands for r1 again",
         )
+        procs.procs["sim"].send_signal(signal.SIGTERM)
         obs.wait_for(obs.ended, "the end of the world")
-        assert obs.world_states[-1].time == 120.0
         for name in ("sim", "r0", "r2", "r1-again"):
             assert procs.wait(name) == 0, procs.log(name)
     finally:
@@ -81,10 +85,15 @@ def test_bad_samples_are_dropped_and_counted_never_fatal(procs):
             msgpack.packb({"_v": 1, "_t": "cmd_vel", "tick": 0, "v": "fast", "w": 0.0}),
             msgpack.packb({"_v": 99, "_t": "cmd_vel", "tick": 0, "v": 0.1, "w": 0.0}),
         ]
+        # Publish to the agent's sense key only once Zenoh knows its subscription.
+        sense = obs.session.declare_publisher(rk.sense)
+        obs.entities.append(sense)
+        obs.entities.append(sense.declare_matching_listener(lambda _: obs.inbox.wake()))
+        obs.wait_for(lambda: sense.matching_status.matching, "the agent's subscription")
         for payload in garbage:
             obs.session.put(rk.cmd_vel, payload)
             obs.session.put(rk.cmd_task, payload)
-            obs.session.put(rk.sense, payload)  # the agent must drop these too
+            sense.put(payload)  # the agent must drop these too
         obs.session.put(f"{obs.keys.prefix}/robot/ghost/cmd/vel", good_command)
         obs.declare_observer_token()
         obs.wait_for(obs.ended, "the end of the world")
@@ -135,6 +144,7 @@ def test_real_time_clock_is_paced_by_the_wall_clock(procs):
         obs.wait_for(obs.ended, "the end")
         elapsed = time.monotonic() - started
         assert elapsed >= 0.9 * 10 / 20  # 10 simulated s at x20 cannot take less than 0.5 s
+        assert elapsed < 5.0  # and at x1 it would take 10 s
         assert obs.world_states[0].clock == "realtime"
         assert procs.wait("sim") == 0
         assert procs.wait("r0") == 0
@@ -215,8 +225,8 @@ def test_two_worlds_share_a_network_without_crosstalk(procs):
         b.wait_for(lambda: b.agents == {"r0"}, "agent b")
         a.declare_observer_token()
         b.declare_observer_token()
-        a.wait_for(a.ended, "world a to end")
-        b.wait_for(b.ended, "world b to end")
+        a.wait_for(lambda: a.ended() and len(a.status.get("r0", [])) >= 31, "world a to end")
+        b.wait_for(lambda: b.ended() and len(b.status.get("r0", [])) >= 31, "world b to end")
         assert len(a.world_states) == 2 and len(b.world_states) == 2
         assert a.world_states[0].seed == 1 and b.world_states[0].seed == 2
         assert len(a.status["r0"]) == len(b.status["r0"]) == 31

@@ -313,11 +313,13 @@ def test_action_finishes_on_death():
     agent = core()
     agent.on_sense(frame(0))
     agent.on_sense(frame(1))
-    out = agent.on_sense(frame(2, levels=(1.0, 1.0), deaths=1))
+    state_before = agent.action_state
+    # The same levels as before: only the death can end the action.
+    out = agent.on_sense(frame(2, deaths=1))
+    assert agent.action_state == state_before
     assert agent.learner.updates == 1
     assert out.telemetry.decision
     assert agent.deaths == 1
-    assert agent.action_state == 8
 
 
 def _drive_refuel(agent: AgentCore, levels_seq) -> list[tuple[int, int, float]]:

@@ -353,7 +353,36 @@ def test_reject_robot_status_levels_outside_unit_interval(levels):
 def test_reject_power_length_mismatch():
     obj = unpack(POWER)
     obj["refilling"] = [True]
-    rejects(Power, obj, "differ in length")
+    rejects(Power, obj, "one level and one refilling flag")
+
+
+def test_reject_power_with_one_resource():
+    obj = unpack(POWER)
+    obj["resources"], obj["levels"], obj["refilling"] = ["R"], [0.5], [False]
+    rejects(Power, obj, "one level and one refilling flag")
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("thresholds", [0.5]),
+        ("thresholds", [0.5, 1.5]),
+        ("q", [0.0] * 26),
+        ("state", 9),
+        ("state", -1),
+        ("updates", -1),
+    ],
+)
+def test_reject_telemetry_of_the_wrong_shape(field, value):
+    obj = unpack(SAMPLES["telemetry"])
+    obj[field] = value
+    rejects(Telemetry, obj, "telemetry")
+
+
+def test_reject_robot_status_with_too_few_levels():
+    obj = unpack(SAMPLES["robot_status"])
+    obj["levels"] = []
+    rejects(RobotStatus, obj, "number of levels")
 
 
 @pytest.mark.parametrize("ranges", [[-0.1], [1.0, -1e-9, 2.0]])
