@@ -317,6 +317,9 @@ class SwarmRun:
         if tag == "wake" or tag == "stop":
             return
         name = self.keys.robot_of(item.key)
+        if name is not None and name not in self.metrics.robots:
+            self.drops.drop("unknown robot", item.key, "not a robot of this world")
+            return
         try:
             if tag == "status" and name:
                 self.metrics.add_status(name, decode(RobotStatus, item.payload))
