@@ -203,6 +203,13 @@ class Engine:
             self.pos[i, 1] = p.y
             self.yaw[i] = body.angle
 
+    def place(self, poses: list[tuple[float, float, float]]) -> None:
+        """Put robots 0..len(poses)-1 at these (x, y, yaw), at rest: for scenarios and tests."""
+        for i, pose in enumerate(poses):
+            self._place(i, pose)
+        self._read_poses()
+        self._observation = None
+
     # ---- inputs ---------------------------------------------------------------------------
 
     def command(self, index: int, v: float, w: float) -> None:

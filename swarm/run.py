@@ -10,21 +10,20 @@ world in order) and dies with this process if this process is killed.
 from __future__ import annotations
 
 import logging
-import os
 import signal
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from swarm import __version__
+from swarm.children import Child, log_tail, start_child, stop_children
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
 from swarm.messages import MessageError, RobotEvent, RobotStatus, Telemetry, WorldState, decode
 from swarm.metrics import Metrics, write_metrics_csv, write_summary
+from swarm.progress import RunProgress
 from swarm.transport import (
     Endpoints,
     Inbox,
@@ -62,53 +61,6 @@ class RunOptions:
     world_id: str = "run"
     progress: bool = True
     plots: bool = True
-
-
-@dataclass
-class Child:
-    name: str
-    process: subprocess.Popen[bytes]
-    log_path: Path
-
-    def alive(self) -> bool:
-        return self.process.poll() is None
-
-
-def child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env["SWARM_DIE_WITH_PARENT"] = "1"
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    return env
-
-
-def start_child(name: str, args: list[str], logs: Path) -> Child:
-    logs.mkdir(parents=True, exist_ok=True)
-    path = logs / f"{name}.log"
-    with path.open("wb") as fh:
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "swarm", *args],
-            stdout=fh,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-            env=child_env(),
-        )
-    return Child(name, proc, path)
-
-
-def stop_children(children: list[Child], grace_s: float = END_TIMEOUT_S) -> None:
-    """SIGTERM, then SIGKILL whatever is still there after ``grace_s``; reap them all."""
-    for child in children:
-        if child.alive():
-            child.process.send_signal(signal.SIGTERM)
-    deadline = time.monotonic() + grace_s
-    for child in children:
-        try:
-            child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
-        except subprocess.TimeoutExpired:
-            log.warning("%s did not stop in %.0f s; killing it", child.name, grace_s)
-            child.process.kill()
-            child.process.wait()
 
 
 class SwarmRun:
@@ -221,7 +173,7 @@ class SwarmRun:
             else:
                 # Every agent is linked to us: now the simulator may start stepping.
                 declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
-                progress = _Progress(o.duration) if o.progress else None
+                progress = RunProgress(o.duration) if o.progress else None
                 self._follow(sim, progress)
         finally:
             if progress is not None:
@@ -245,7 +197,7 @@ class SwarmRun:
                 if not child.alive():
                     raise RunError(
                         f"{child.name} exited with code {child.process.returncode} while "
-                        f"waiting for {what}; see {child.log_path}\n{_tail(child.log_path)}"
+                        f"waiting for {what}; see {child.log_path}\n{log_tail(child.log_path)}"
                     )
             if time.monotonic() > deadline:
                 raise RunError(f"timed out after {START_TIMEOUT_S:.0f} s waiting for {what}")
@@ -253,7 +205,7 @@ class SwarmRun:
             if item is not None:
                 self._handle(item)
 
-    def _follow(self, sim: Child, progress: _Progress | None) -> None:
+    def _follow(self, sim: Child, progress: RunProgress | None) -> None:
         """Take samples until the world ends; on a signal, ask the simulator to end it."""
         term_sent_at: float | None = None
         next_report = REPORT_EVERY_S
@@ -271,7 +223,7 @@ class SwarmRun:
                 if not self.ended:
                     raise RunError(
                         f"the simulator exited with code {sim.process.returncode}; "
-                        f"see {sim.log_path}\n{_tail(sim.log_path)}"
+                        f"see {sim.log_path}\n{log_tail(sim.log_path)}"
                     )
                 break
             item = self.inbox.get(timeout=0.25)
@@ -384,47 +336,3 @@ class SwarmRun:
 
             plot_run(o.out, rows, self.cfg.world)
         return summary
-
-
-class _Progress:
-    """A progress bar in simulated time with the live task points and deaths."""
-
-    def __init__(self, duration: float) -> None:
-        from rich.progress import (
-            BarColumn,
-            Progress,
-            TextColumn,
-            TimeElapsedColumn,
-            TimeRemainingColumn,
-        )
-
-        self._progress = Progress(
-            TextColumn("[bold]sim"),
-            BarColumn(),
-            TextColumn("{task.completed:.0f}/{task.total:.0f} s"),
-            TextColumn("points {task.fields[points]:.0f}"),
-            TextColumn("deaths {task.fields[deaths]}"),
-            TimeElapsedColumn(),
-            TimeRemainingColumn(),
-            transient=False,
-        )
-        self._task = self._progress.add_task("sim", total=duration, points=0.0, deaths=0)
-        self._progress.start()
-
-    def update(self, metrics: Metrics) -> None:
-        self._progress.update(
-            self._task,
-            completed=metrics.sim_time,
-            points=metrics.live_points(),
-            deaths=metrics.live_deaths(),
-        )
-
-    def close(self) -> None:
-        self._progress.stop()
-
-
-def _tail(path: Path, lines: int = 15) -> str:
-    try:
-        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
-    except OSError:
-        return ""

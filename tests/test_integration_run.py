@@ -99,8 +99,9 @@ def _children(pid: int) -> list[int]:
     return found
 
 
-def test_sigint_stops_everything_and_still_writes_results(tmp_path):
-    out = tmp_path / "interrupted"
+def start_long_run(out: Path, until: str) -> tuple[subprocess.Popen[str], list[int]]:
+    """A 2-hour ``swarm run`` in the background, and its children's PIDs once its log says
+    ``until``."""
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -120,13 +121,18 @@ def test_sigint_stops_everything_and_still_writes_results(tmp_path):
         text=True,
         start_new_session=True,
     )
+    assert proc.stdout is not None
+    for line in proc.stdout:
+        if until in line:
+            return proc, _children(proc.pid)
+    proc.wait()
+    raise AssertionError(f"the run ended before it said {until!r}")
+
+
+def test_sigint_stops_everything_and_still_writes_results(tmp_path):
+    out = tmp_path / "interrupted"
+    proc, children = start_long_run(out, "simulated 100 s")
     try:
-        children: list[int] = []
-        assert proc.stdout is not None
-        for line in proc.stdout:  # the run says when the world starts stepping
-            if "simulated 100 s" in line:
-                children = _children(proc.pid)
-                break
         assert len(children) == 4  # the simulator and three agents
         os.kill(proc.pid, signal.SIGINT)
         rest = proc.communicate(timeout=60)[0]
@@ -136,9 +142,7 @@ def test_sigint_stops_everything_and_still_writes_results(tmp_path):
             proc.kill()
             proc.wait()
     for pid in children:
-        assert (
-            not Path(f"/proc/{pid}").exists() or "zombie" in Path(f"/proc/{pid}/status").read_text()
-        )
+        assert _gone(pid)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] is False
     assert 0 < summary["duration_s"] < 7200
@@ -175,32 +179,8 @@ def _gone(pid: int) -> bool:
 
 
 def test_children_die_with_a_killed_run(tmp_path):
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "swarm",
-            "run",
-            "--no-progress",
-            "--out",
-            str(tmp_path / "k"),
-            "--duration",
-            "7200",
-            "--log-level",
-            "info",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    children: list[int] = []
+    proc, children = start_long_run(tmp_path / "k", "world is running")
     try:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            if "world is running" in line:
-                children = _children(proc.pid)
-                break
         assert len(children) == 4
         watchers = {pid: os.pidfd_open(pid) for pid in children}  # readable once it exits
         proc.kill()  # SIGKILL: no chance to clean up; the children must notice by themselves

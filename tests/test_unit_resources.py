@@ -27,10 +27,7 @@ def model(consumption) -> ResourceModel:
 
 
 def place(engine: Engine, poses) -> Engine:
-    for i, pose in enumerate(poses):
-        engine._place(i, pose)
-    engine._read_poses()
-    engine._observation = None
+    engine.place(list(poses))
     return engine
 
 

@@ -37,9 +37,7 @@ def assert_lagged(got: float, ideal: float, speed: float) -> None:
 
 def engine_at(pose, robots: int = 1) -> Engine:
     engine = Engine(big_world(robots), seed=0)
-    engine._place(0, pose)
-    engine._read_poses()
-    engine._observation = None
+    engine.place([pose])
     return engine
 
 

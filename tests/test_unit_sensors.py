@@ -35,10 +35,7 @@ def ray(origin, angle_deg, segments, seg_owner, ray_owner=0, max_range=MAX) -> f
 
 
 def place(engine: Engine, poses) -> Engine:
-    for i, pose in enumerate(poses):
-        engine._place(i, pose)
-    engine._read_poses()
-    engine._observation = None
+    engine.place(list(poses))
     return engine
 
 
