@@ -235,3 +235,63 @@ def test_two_worlds_share_a_network_without_crosstalk(procs):
     finally:
         a.close()
         b.close()
+
+
+def test_driver_streams_and_clock_match_the_sense_frames(procs):
+    """Subscribing to the driver-style keys makes the simulator publish them, with the
+    same readings as the sense frame of the same tick."""
+    from swarm.messages import (
+        Clock,
+        Fiducials,
+        Odometry,
+        Power,
+        SenseFrame,
+        SonarScan,
+        TaskState,
+    )
+    from swarm.transport import Inbox
+
+    ep, wid = new_endpoint(), "streams"
+    start_sim(procs, ep, wid, "--robots", "2", "--duration", "20")
+    obs = Observer(ep, wid)
+    rk = obs.keys.robot("r1")
+    inbox = Inbox()
+    kinds = {
+        rk.sense: SenseFrame,
+        rk.odom: Odometry,
+        rk.sonar: SonarScan,
+        rk.fiducials: Fiducials,
+        rk.power: Power,
+        rk.task_state: TaskState,
+        obs.keys.clock: Clock,
+    }
+    subs = [obs.session.declare_subscriber(key, inbox.callback(key)) for key in kinds]
+    try:
+        start_agent(procs, "r0", ep, wid, "r0", "--robots", "2")
+        start_agent(procs, "r1", ep, wid, "r1", "--robots", "2")
+        obs.wait_for(lambda: obs.agents == {"r0", "r1"}, "two agents")
+        obs.declare_observer_token()
+        obs.wait_for(obs.ended, "the end")
+        got: dict[str, list] = {key: [] for key in kinds}
+        while any(len(v) < 200 for v in got.values()):
+            item = inbox.get(timeout=30)
+            assert item is not None, {k: len(v) for k, v in got.items()}
+            got[item.tag].append(item.payload)
+        frames = {f.tick: f for f in (decode(SenseFrame, p) for p in got[rk.sense])}
+        assert sorted(frames) == list(range(200))
+        clock = [decode(Clock, p) for p in got[obs.keys.clock]]
+        assert [c.tick for c in clock] == list(range(200))
+        assert all(abs(c.time - c.tick * 0.1) < 1e-9 for c in clock)
+        for key, cls in kinds.items():
+            if cls in (SenseFrame, Clock):
+                continue
+            fields = {Odometry: "odom", SonarScan: "sonar", Fiducials: "fiducials"}
+            field = {**fields, Power: "power", TaskState: "task"}[cls]
+            msgs = [decode(cls, p) for p in got[key]]
+            assert len(msgs) == 200, key  # every step while subscribed
+            for msg in msgs:
+                assert getattr(frames[round(msg.time / 0.1)], field) == msg, key
+    finally:
+        for sub in subs:
+            sub.undeclare()
+        obs.close()
