@@ -23,11 +23,19 @@ _STATION_KIND = {"refuel_R": ("station_R", 0), "refuel_B": ("station_B", 1)}
 
 
 class ThresholdExchange(Protocol):
-    """What changes an agent's thresholds: nothing (random, rl) or the exchange (hybrid)."""
+    """What changes an agent's thresholds: nothing (random, rl) or the exchange (hybrid).
+
+    ``on_frame`` runs at the tick boundary, before the frame is used (offers received
+    during the last tick are applied there); ``on_death`` when the frame shows a death;
+    ``after_frame`` once the frame has been answered (the agent's state as of this tick
+    is final: peers may be answered from it, and this agent may ask).
+    """
 
     def on_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None: ...
+
+    def after_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
 
 class FixedThresholds:
@@ -37,6 +45,9 @@ class FixedThresholds:
         return None
 
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
+        return None
+
+    def after_frame(self, core: AgentCore, frame: SenseFrame) -> None:
         return None
 
 
@@ -87,6 +98,7 @@ class AgentCore:
         self.deaths = 0
         self.actuator = False
         self.last_reward = 0.0
+        self.exchanges = 0  # fusions that changed this agent's thresholds
         self.last_frame: SenseFrame | None = None
         # Per resource: it has been below its threshold since its last completed refuel.
         self.needs_turnaround = [False, False]
@@ -137,6 +149,7 @@ class AgentCore:
         if died:
             self.deaths = frame.deaths
             self.needs_turnaround = [False, False]
+            self.expert.value = 0.0  # a newcomer again: e counts since the last restart
             self.exchange.on_death(self, frame)
         self.exchange.on_frame(self, frame)
         full = self.cfg.learning.full_level
@@ -222,5 +235,6 @@ class AgentCore:
             self.learner.epsilon if self.mode != "random" else 1.0,
             self.learner.updates,
             self.learner.flat(),
+            self.exchanges,
             final,
         )

@@ -16,7 +16,8 @@ from typing import Any
 import zenoh
 
 from agents.behaviors import Sonars
-from agents.core import AgentCore
+from agents.core import AgentCore, agent_rng
+from agents.exchange import KnowledgeExchange
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
@@ -67,7 +68,10 @@ class AgentProcess:
         finally:
             try:
                 for entity in reversed(declared):
-                    entity.undeclare()
+                    if isinstance(entity, KnowledgeExchange):
+                        entity.close()
+                    else:
+                        entity.undeclare()
             finally:
                 session.close()
 
@@ -88,12 +92,25 @@ class AgentProcess:
         geometry = self._join(session)
         if geometry is None:
             return 0
+        exchange = None
+        if self.options.mode == "hybrid":
+            seed, name = self.options.seed, rk.name
+            exchange = KnowledgeExchange(
+                session,
+                self.keys,
+                rk,
+                self.cfg,
+                lambda stream: agent_rng(seed, name, stream),
+                self.drops,
+            )
+            declared.append(exchange)  # closed before the session, like a declaration
         self.core = core = AgentCore(
             self.cfg,
             self.options.mode,
             self.options.seed,
             rk.name,
             Sonars.from_geometry(geometry),
+            exchange=exchange,
             ticks_per_second=round(1 / self.cfg.world.dt),
         )
         declared.append(session.liveliness().declare_token(rk.alive_agent))
@@ -177,6 +194,9 @@ class AgentProcess:
             self.drops.drop("invalid", item.key, "sonar count differs from the geometry")
             return
         out = core.on_sense(frame)
+        # Exchange before answering: in lockstep the world cannot step past this tick
+        # until every exchange of the tick is over, which keeps the exchange deterministic.
+        core.exchange.after_frame(core, frame)
         if out.telemetry is not None:
             telemetry.put(out.telemetry.encode())
         if out.task is not None:

@@ -193,8 +193,6 @@ def agent(
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
-    if mode == "hybrid":
-        fail("hybrid mode (the knowledge exchange) is not built yet; use random or rl")
     try:
         options = AgentOptions(
             robot, mode, seed, world_id, endpoints(listen, connect, zenoh_config)
@@ -233,8 +231,6 @@ def run(
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
-    if mode == "hybrid":
-        fail("hybrid mode (the knowledge exchange) is not built yet; use random or rl")
     if not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
     from swarm.run import RunError, RunOptions, SwarmRun

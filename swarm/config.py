@@ -189,6 +189,9 @@ def _validate(cfg: SwarmConfig) -> None:
         (cfg.exchange.period_s > 0, "exchange.period_s must be > 0"),
         (cfg.exchange.radius >= 0, "exchange.radius must be >= 0"),
         (0 < cfg.exchange.beta <= 1, "exchange.beta must be in (0, 1]"),
+        (cfg.exchange.sigma2_scale >= 0, "exchange.sigma2_scale must be >= 0"),
+        (cfg.exchange.sigma2_decay > 0, "exchange.sigma2_decay must be > 0"),
+        (cfg.exchange.timeout_s > 0, "exchange.timeout_s must be > 0"),
     ]
     for ok, message in checks:
         if not ok:

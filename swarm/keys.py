@@ -68,6 +68,19 @@ KEYS: tuple[KeyDoc, ...] = (
         "Telemetry",
         "1 Hz simulated, at each decision",
     ),
+    KeyDoc(
+        "swarm/{w}/agent/{robot}/telemetry/exchange",
+        "agent -> any",
+        "ExchangeEvent",
+        "at each fusion",
+    ),
+    KeyDoc(
+        "swarm/{w}/exchange/cell/{i}/{j}",
+        "agent -> agent (query)",
+        "ExchangeQuery",
+        "every exchange period, to the 3 x 3 cells around the asker",
+    ),
+    KeyDoc("swarm/{w}/exchange/all", "agent -> agent (query)", "ExchangeQuery", "on death"),
     KeyDoc("swarm/{w}/alive/sim", "sim (liveliness)", "-", "token while the simulator runs"),
     KeyDoc(
         "swarm/{w}/alive/robot/{robot}", "sim (liveliness)", "-", "token while the robot exists"
@@ -143,6 +156,14 @@ class WorldKeys:
     @property
     def all_telemetry(self) -> str:
         return f"{self.prefix}/agent/*/telemetry"
+
+    def exchange_cell(self, i: int, j: int) -> str:
+        """The exchange queryable of grid cell (i, j): a place, not an identity."""
+        return f"{self.prefix}/exchange/cell/{int(i)}/{int(j)}"
+
+    @property
+    def exchange_all(self) -> str:
+        return f"{self.prefix}/exchange/all"
 
     def robot(self, name: str) -> RobotKeys:
         return RobotKeys(self, check_name("robot name", name))
@@ -232,6 +253,10 @@ class RobotKeys:
     @property
     def telemetry(self) -> str:
         return f"{self.world.prefix}/agent/{self.name}/telemetry"
+
+    @property
+    def exchange_events(self) -> str:
+        return f"{self.telemetry}/exchange"
 
     @property
     def alive_agent(self) -> str:

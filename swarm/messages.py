@@ -503,6 +503,7 @@ class Telemetry(Message):
     epsilon: float
     updates: int
     q: tuple[float, ...]  # the Q-table, row-major (9 states x 3 actions)
+    exchanges: int  # knowledge exchanges so far that changed the thresholds
     final: bool  # the last sample before the agent exits
 
     def check(self) -> None:
@@ -513,3 +514,63 @@ class Telemetry(Message):
         )
         _require(len(self.q) == 27, "telemetry: the Q-table has 9 x 3 values")
         _require(self.updates >= 0, "telemetry: negative update count")
+
+
+MAX_EXPERT = 1e7  # an expert state beyond this (115 days of life) is absurd: dropped
+
+
+def _check_offer(kind: str, thresholds: tuple[float, ...], expert: float) -> None:
+    _require(len(thresholds) == len(RESOURCE_TYPES), f"{kind}: wrong number of thresholds")
+    _require(all(0.0 <= t <= 1.0 for t in thresholds), f"{kind}: threshold outside [0, 1]")
+    _require(0.0 <= expert <= MAX_EXPERT, f"{kind}: expert state outside [0, {MAX_EXPERT:g}]")
+
+
+@message
+class ExchangeQuery(Message):
+    """What an asker sends: its knowledge and, for the range gate, where it stands.
+
+    It carries no name, no robot key and no address: agents cannot tell each other apart.
+    """
+
+    KIND = "exchange_query"
+    tick: int  # the asker's tick: peers answer from their state as of this tick
+    scope: str  # "range" (peers within the radius) or "all" (after a death: D = A)
+    thresholds: tuple[float, ...]
+    expert: float
+    x: float  # m, world frame
+    y: float
+
+    def check(self) -> None:
+        _require(self.scope in ("range", "all"), f"unknown exchange scope {self.scope!r}")
+        _check_offer("exchange_query", self.thresholds, self.expert)
+
+
+@message
+class ExchangeAnswer(Message):
+    """A peer's answer: its own knowledge, and nothing that identifies it."""
+
+    KIND = "exchange_answer"
+    tick: int  # the tick of the query it answers
+    thresholds: tuple[float, ...]
+    expert: float
+
+    def check(self) -> None:
+        _check_offer("exchange_answer", self.thresholds, self.expert)
+
+
+@message
+class ExchangeEvent(Message):
+    """Telemetry of one fusion an agent made: as asker, as peer, or after its death."""
+
+    KIND = "exchange_event"
+    tick: int
+    time: float
+    role: str  # "asker", "peer" or "death"
+    peers: int  # offers fused besides the agent's own
+    before: tuple[float, ...]
+    after: tuple[float, ...]
+    weights: tuple[float, ...]  # the agent's own weight first
+    dropped: int  # answers that did not validate
+
+    def check(self) -> None:
+        _require(self.role in ("asker", "peer", "death"), f"unknown role {self.role!r}")

@@ -76,6 +76,9 @@ def test_documented_keys_are_the_ones_the_key_space_builds():
         rk.world.world_state,
         rk.world.alive_sim,
         rk.world.alive_observer("o"),
+        rk.exchange_events,
+        rk.world.exchange_cell(3, 4),
+        rk.world.exchange_all,
     }
-    templates = {k.template.format(w="w", robot="r", name="o") for k in KEYS}
+    templates = {k.template.format(w="w", robot="r", name="o", i=3, j=4) for k in KEYS}
     assert built == templates

@@ -18,6 +18,9 @@ from swarm.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     Clock,
+    ExchangeAnswer,
+    ExchangeEvent,
+    ExchangeQuery,
     Fiducial,
     Fiducials,
     MessageError,
@@ -66,8 +69,11 @@ SAMPLES = {
     "cmd_vel": VelocityCommand(15, 0.5, -0.2),
     "cmd_task": TaskCommand(15, True),
     "telemetry": Telemetry(
-        15, 1.5, "rl", 4, "work", True, 0.5, (0.3, 0.4), 1.0, 0.3, 5, (0.0,) * 27, False
+        15, 1.5, "rl", 4, "work", True, 0.5, (0.3, 0.4), 1.0, 0.3, 5, (0.0,) * 27, 0, False
     ),
+    "exchange_query": ExchangeQuery(300, "range", (0.3, 0.6), 42.0, 1.0, 2.0),
+    "exchange_answer": ExchangeAnswer(300, (0.2, 0.7), 120.5),
+    "exchange_event": ExchangeEvent(301, 30.1, "asker", 1, (0.3, 0.6), (0.25, 0.65), (0.3, 0.7), 0),
 }
 
 
@@ -629,3 +635,29 @@ def test_with_robots_keeps_given_names(tmp_path):
 def test_with_robots_validates():
     with pytest.raises(ConfigError, match="world.robots"):
         with_robots(PAPER, -1)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("thresholds", [0.5]),
+        ("thresholds", [0.5, 1.01]),
+        ("thresholds", [-0.1, 0.5]),
+        ("expert", -1.0),
+        ("expert", 1e12),
+        ("expert", float("nan")),
+        ("expert", float("inf")),
+        ("thresholds", [0.5, "x"]),
+        ("tick", 1.5),
+    ],
+)
+def test_reject_bad_exchange_answers(field, value):
+    obj = unpack(SAMPLES["exchange_answer"])
+    obj[field] = value
+    rejects(ExchangeAnswer, obj)
+
+
+def test_reject_exchange_query_of_unknown_scope():
+    obj = unpack(SAMPLES["exchange_query"])
+    obj["scope"] = "everyone"
+    rejects(ExchangeQuery, obj, "scope")
