@@ -134,10 +134,16 @@ class KnowledgeExchange:
         dropped: int,
         always: bool = False,
     ) -> None:
-        """New thresholds from D = {itself} + offers; the agent's own offer comes first."""
-        if not offers and not always:
-            return
+        """New thresholds from D = {itself} + offers; the agent's own offer comes first.
+
+        With no valid offer (only bad answers) nothing is fused, but the event still says
+        how many answers were dropped."""
         before = tuple(core.thresholds)
+        if not offers and not always:
+            if dropped:
+                event = ExchangeEvent(frame.tick, frame.time, role, 0, before, before, (), dropped)
+                self.events.put(event.encode())
+            return
         own = Offer((before[0], before[1]), core.expert.value)
         result = fuse([own, *order_offers(offers)], self.rng, self.cfg)
         core.thresholds = list(result.thresholds)

@@ -287,9 +287,7 @@ def print_summary(summary: dict, out: Path) -> None:
     table.add_row("all", f"{totals['task_points']:.1f}", str(totals["deaths"]), "", "")
     console = Console()
     console.print(table)
-    console.print(
-        f"results in {out}/ (summary.json, metrics.csv, levels.png, paths.png, performance.png)"
-    )
+    console.print(f"results in {out}/ (summary.json, metrics.csv, and plots)")
 
 
 @app.command()

@@ -157,6 +157,10 @@ class WorldKeys:
     def all_telemetry(self) -> str:
         return f"{self.prefix}/agent/*/telemetry"
 
+    @property
+    def all_exchange_events(self) -> str:
+        return f"{self.prefix}/agent/*/telemetry/exchange"
+
     def exchange_cell(self, i: int, j: int) -> str:
         """The exchange queryable of grid cell (i, j): a place, not an identity."""
         return f"{self.prefix}/exchange/cell/{int(i)}/{int(j)}"

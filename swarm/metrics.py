@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from swarm.messages import RobotEvent, RobotStatus, Telemetry
+from swarm.messages import ExchangeEvent, RobotEvent, RobotStatus, Telemetry
 
 METRIC_COLUMNS = (
     "time",
@@ -31,6 +31,7 @@ METRIC_COLUMNS = (
     "expert",
     "epsilon",
     "q_updates",
+    "exchanges",
     "commanded",
 )
 
@@ -41,6 +42,7 @@ class RobotRecord:
     telemetry: dict[int, Telemetry] = field(default_factory=dict)  # by tick, 1 Hz samples
     decisions: list[Telemetry] = field(default_factory=list)
     events: list[RobotEvent] = field(default_factory=list)
+    exchanges: list[ExchangeEvent] = field(default_factory=list)
     final_status: RobotStatus | None = None
     final_telemetry: Telemetry | None = None
 
@@ -74,6 +76,11 @@ class Metrics:
             rec.telemetry.setdefault(telemetry.tick, telemetry)
         if rec.final_telemetry is None or telemetry.time >= rec.final_telemetry.time:
             rec.final_telemetry = telemetry
+
+    def add_exchange(self, robot: str, event: ExchangeEvent) -> None:
+        rec = self.robots.get(robot)
+        if rec is not None:
+            rec.exchanges.append(event)
 
     def add_event(self, robot: str, event: RobotEvent) -> None:
         rec = self.robots.get(robot)
@@ -140,6 +147,7 @@ class Metrics:
                         "expert": tel.expert if tel else "",
                         "epsilon": tel.epsilon if tel else "",
                         "q_updates": tel.updates if tel else "",
+                        "exchanges": tel.exchanges if tel else "",
                         "commanded": int(st.commanded),
                     }
                 )
@@ -161,12 +169,61 @@ class Metrics:
             "final_levels": list(st.levels) if st else None,
             "decisions": len(rec.decisions),
             "q_updates": tel.updates if tel else 0,
+            "exchanges": {
+                role: sum(1 for e in rec.exchanges if e.role == role and e.peers > 0)
+                for role in ("asker", "peer", "death")
+            },
+            "exchange_answers_dropped": sum(e.dropped for e in rec.exchanges),
         }
+
+    def exchange_rows(self) -> list[dict[str, Any]]:
+        """One row per fusion (and per exchange whose answers were all dropped)."""
+        rows = []
+        for name in self.names:
+            for e in self.robots[name].exchanges:
+                rows.append(
+                    {
+                        "time": round(e.time, 6),
+                        "robot": name,
+                        "role": e.role,
+                        "peers": e.peers,
+                        "before_R": e.before[0],
+                        "before_B": e.before[1],
+                        "after_R": e.after[0],
+                        "after_B": e.after[1],
+                        "weights": " ".join(f"{w:.6g}" for w in e.weights),
+                        "dropped": e.dropped,
+                    }
+                )
+        rows.sort(key=lambda r: (r["time"], r["robot"], r["role"]))
+        return rows
+
+
+EXCHANGE_COLUMNS = (
+    "time",
+    "robot",
+    "role",
+    "peers",
+    "before_R",
+    "before_B",
+    "after_R",
+    "after_B",
+    "weights",
+    "dropped",
+)
 
 
 def write_metrics_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    _write_csv(path, rows, METRIC_COLUMNS)
+
+
+def write_exchanges_csv(path: Path, rows: list[dict[str, Any]]) -> None:
+    _write_csv(path, rows, EXCHANGE_COLUMNS)
+
+
+def _write_csv(path: Path, rows: list[dict[str, Any]], columns: tuple[str, ...]) -> None:
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=METRIC_COLUMNS)
+        writer = csv.DictWriter(fh, fieldnames=columns)
         writer.writeheader()
         writer.writerows(rows)
 

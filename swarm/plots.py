@@ -143,10 +143,30 @@ def plot_performance(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     plt.close(fig)
 
 
+def plot_thresholds(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """Every robot's thresholds t_R and t_B over time (they move only in hybrid mode)."""
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6), sharex=True)
+    for k, (name, rs) in enumerate(_by_robot(rows).items()):
+        t = [_num(r["time"]) for r in rs]
+        for ax, res in zip(axes, ("R", "B")):
+            ax.plot(
+                t, [_num(r[f"threshold_{res}"]) for r in rs], lw=1, color=f"C{k % 10}", label=name
+            )
+    for ax, res in zip(axes, ("R", "B")):
+        ax.set_ylabel(f"threshold {res}")
+        ax.set_ylim(-0.05, 1.05)
+    axes[0].legend(fontsize=8)
+    axes[1].set_xlabel("simulated time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def plot_run(out: Path, rows: Sequence[dict[str, Any]], world: WorldConfig) -> list[Path]:
     """Write every picture of a run into ``out``; return their paths."""
-    paths = [out / "levels.png", out / "paths.png", out / "performance.png"]
+    paths = [out / "levels.png", out / "paths.png", out / "performance.png", out / "thresholds.png"]
     plot_levels(paths[0], rows)
     plot_paths(paths[1], rows, world)
     plot_performance(paths[2], rows)
+    plot_thresholds(paths[3], rows)
     return paths

@@ -21,8 +21,16 @@ from swarm.children import Child, log_tail, start_child, stop_children
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
-from swarm.messages import MessageError, RobotEvent, RobotStatus, Telemetry, WorldState, decode
-from swarm.metrics import Metrics, write_metrics_csv, write_summary
+from swarm.messages import (
+    ExchangeEvent,
+    MessageError,
+    RobotEvent,
+    RobotStatus,
+    Telemetry,
+    WorldState,
+    decode,
+)
+from swarm.metrics import Metrics, write_exchanges_csv, write_metrics_csv, write_summary
 from swarm.progress import RunProgress
 from swarm.transport import (
     Endpoints,
@@ -151,6 +159,7 @@ class SwarmRun:
             session = open_session(Endpoints(connect=(endpoint,)))
             k = self.keys
             for key, tag in (
+                (k.all_exchange_events, "exchange"),
                 (k.all_status, "status"),
                 (k.all_events, "event"),
                 (k.all_telemetry, "telemetry"),
@@ -279,6 +288,8 @@ class SwarmRun:
                 self.metrics.add_telemetry(name, decode(Telemetry, item.payload))
             elif tag == "event" and name:
                 self.metrics.add_event(name, decode(RobotEvent, item.payload))
+            elif tag == "exchange" and name:
+                self.metrics.add_exchange(name, decode(ExchangeEvent, item.payload))
             elif tag == "world":
                 state = decode(WorldState, item.payload)
                 if state.state == "running":
@@ -308,6 +319,7 @@ class SwarmRun:
             if self.started_wall is not None
             else wall_total
         )
+        robots = [self.metrics.robot_summary(n) for n in self.names]
         summary = {
             "version": __version__,
             "duration_s": round(sim_time, 6),
@@ -320,16 +332,22 @@ class SwarmRun:
             "mode": o.mode,
             "clock": "lockstep" if o.rtf is None else f"realtime x{o.rtf}",
             "world": o.world,
-            "robots": [self.metrics.robot_summary(n) for n in self.names],
+            "robots": robots,
             "totals": {
                 "task_points": round(self.metrics.live_points(), 6),
                 "deaths": self.metrics.live_deaths(),
+                "exchanges": {
+                    role: sum(r["exchanges"][role] for r in robots)
+                    for role in ("asker", "peer", "death")
+                },
             },
             "dropped_samples": self.drops.as_dict(),
             "config": config_to_dict(self.cfg),
         }
         rows = self.metrics.rows()
         write_metrics_csv(o.out / "metrics.csv", rows)
+        if o.mode == "hybrid":
+            write_exchanges_csv(o.out / "exchanges.csv", self.metrics.exchange_rows())
         write_summary(o.out / "summary.json", summary)
         if o.plots and rows:
             from swarm.plots import plot_run
