@@ -206,7 +206,7 @@ def agent(
 def run(
     robots: RobotsOpt = 3,
     mode: Annotated[
-        str, typer.Option(help="random or rl (hybrid: with the knowledge exchange).")
+        str, typer.Option(help="random, rl, or hybrid (with the knowledge exchange).")
     ] = "rl",
     duration: Annotated[float, typer.Option(help="Simulated seconds.")] = 7200.0,
     seed: SeedOpt = 1,
