@@ -287,3 +287,17 @@ def test_an_agent_joining_mid_run_takes_part(procs, tmp_path):
         obs.wait_for(obs.ended, "the end")
     finally:
         obs.close()
+
+
+def test_a_seeded_hybrid_run_is_the_same_every_time(tmp_path):
+    world = world_file(tmp_path, [(1.0, 1.0), (2.0, 1.0), (1.5, 2.0)], period=5.0)
+    results = []
+    for name in ("a", "b"):
+        (tmp_path / name).mkdir()
+        summary, rows = hybrid_run(tmp_path / name, world, duration=60.0, seed=5)
+        results.append((summary, rows, (tmp_path / name / "run" / "metrics.csv").read_text()))
+    (sa, ra, ma), (sb, rb, mb) = results
+    assert len(ra) > 0  # there were exchanges to get right
+    assert ra == rb and ma == mb
+    for key in ("robots", "totals"):
+        assert sa[key] == sb[key]
