@@ -301,3 +301,61 @@ def test_a_seeded_hybrid_run_is_the_same_every_time(tmp_path):
     assert ra == rb and ma == mb
     for key in ("robots", "totals"):
         assert sa[key] == sb[key]
+
+
+def test_a_peer_that_never_answers_is_cut_off_by_the_timeout(procs, tmp_path):
+    world = world_file(tmp_path, [(1.0, 1.0)], period=1.0)
+    (tmp_path / "slow.toml").write_text(world.read_text() + "timeout_s = 0.2\n")
+    world = tmp_path / "slow.toml"
+    ep, wid = new_endpoint(), "slow"
+    procs.start(
+        "sim",
+        "sim",
+        "--world",
+        str(world),
+        "--world-id",
+        wid,
+        "--listen",
+        ep,
+        "--duration",
+        "4",
+        "--observer",
+        "test",
+    )
+    obs = Observer(ep, wid)
+    held: list = []  # queries we keep and never answer: the asker can only time out
+    events: list[ExchangeEvent] = []
+    obs.entities.append(
+        obs.session.declare_queryable(f"{obs.keys.prefix}/exchange/**", held.append)
+    )
+    obs.entities.append(
+        obs.session.declare_subscriber(
+            obs.keys.robot("r0").exchange_events,
+            lambda s: events.append(decode(ExchangeEvent, s.payload.to_bytes())),
+        )
+    )
+    try:
+        procs.start(
+            "r0",
+            "agent",
+            "--robot",
+            "r0",
+            "--mode",
+            "hybrid",
+            "--world",
+            str(world),
+            "--world-id",
+            wid,
+            "--connect",
+            ep,
+        )
+        obs.wait_for(lambda: obs.agents == {"r0"}, "the agent")
+        obs.declare_observer_token()
+        obs.wait_for(obs.ended, "the end of the world, despite the silent peer")
+        assert procs.wait("r0") == 0 and procs.wait("sim") == 0
+        assert len({q.payload.to_bytes() for q in held}) >= 3  # it asked every second
+        assert events == []  # no answer, so no fusion
+    finally:
+        for q in held:
+            q.drop()
+        obs.close()
