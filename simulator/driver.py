@@ -64,10 +64,16 @@ class _RobotFace:
         self.matched: dict[str, bool] = {}
         self._listeners = []
         for name in ("odom", "sonar", "fiducials", "power", "task_state"):
-            pub = session.declare_publisher(getattr(keys, name))
+            pub = session.declare_publisher(getattr(keys, name), congestion_control=block)
             self.streams[name] = pub
             self.matched[name] = False
             self._listeners.append(pub.declare_matching_listener(self._on_match(name)))
+
+    def refresh_matching(self) -> None:
+        """Ask Zenoh now whether each stream has a subscriber, instead of waiting for the
+        listener: before the first step, so that an observer misses no early sample."""
+        for name, pub in self.streams.items():
+            self.matched[name] = pub.matching_status.matching
 
     def _on_match(self, name: str) -> Any:
         def on_status(status: zenoh.MatchingStatus) -> None:
@@ -304,6 +310,9 @@ class SimDriver:
             elif time.monotonic() - last_log >= WAIT_LOG_PERIOD_S:
                 log.info("waiting for %s", ", ".join(missing))
                 last_log = time.monotonic()
+        for face in self.faces:
+            face.refresh_matching()
+        self.clock_matched = self.clock_pub.matching_status.matching
 
     def _run_lockstep(self) -> None:
         names = self.engine.names

@@ -3,6 +3,7 @@ session, logging to a file, dying with their parent, and stopped in order."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import signal
@@ -49,8 +50,15 @@ def start_child(name: str, args: list[str], logs: Path) -> Child:
     return Child(name, proc, path)
 
 
-def stop_children(children: list[Child], grace_s: float = STOP_GRACE_S) -> None:
-    """SIGTERM, then SIGKILL whatever is still there after ``grace_s``; reap them all."""
+def stop_children(
+    children: list[Child], grace_s: float = STOP_GRACE_S, wait_first_s: float = 0.0
+) -> None:
+    """Give them ``wait_first_s`` to exit by themselves, then SIGTERM, then SIGKILL what is
+    still there after ``grace_s``; reap them all."""
+    deadline = time.monotonic() + wait_first_s
+    for child in children:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            child.process.wait(timeout=max(0.0, deadline - time.monotonic()))
     for child in children:
         if child.alive():
             child.process.send_signal(signal.SIGTERM)

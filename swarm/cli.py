@@ -220,6 +220,9 @@ def run(
     world_id: WorldIdOpt = "run",
     progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
     plots: Annotated[bool, typer.Option(help="Draw the PNG plots.")] = True,
+    record_to: Annotated[
+        Path | None, typer.Option("--record", help="Also record the session into this log.")
+    ] = None,
     log_level: LogLevelOpt = "warning",
 ) -> None:
     """Start a simulator and one agent process per robot on loopback; write summary.json,
@@ -248,7 +251,10 @@ def run(
         world_id=world_id,
         progress=progress,
         plots=plots,
+        record=record_to,
     )
+    if record_to is not None and record_to.exists():
+        fail(f"{record_to} exists; the recorder never overwrites a log")
     swarm_run = SwarmRun(cfg, options)
     signal.signal(signal.SIGINT, swarm_run.request_stop)
     signal.signal(signal.SIGTERM, swarm_run.request_stop)
@@ -288,6 +294,58 @@ def print_summary(summary: dict, out: Path) -> None:
     console = Console()
     console.print(table)
     console.print(f"results in {out}/ (summary.json, metrics.csv, and plots)")
+
+
+@app.command()
+def record(
+    out: Annotated[Path, typer.Option("--out", help="The log file to write (must not exist).")],
+    world_id: WorldIdOpt = "default",
+    world: Annotated[
+        str | None, typer.Option(help="World (name or TOML) to note in the header, if known.")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Seed to note in the header, if known.")] = None,
+    stop_at_end: Annotated[bool, typer.Option(help="Stop when the world says it ended.")] = True,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Record every sample of a world into a crash-safe, append-only log."""
+    die_with_parent()
+    setup_logging(log_level, "record")
+    world_id_ok(world_id)
+    from swarm.config import config_to_dict
+    from swarm.recording.logfile import LogError
+    from swarm.recording.recorder import RecordOptions, run_recorder
+
+    header: dict = {"seed": seed}
+    if world is not None:
+        header["config"] = config_to_dict(get_config(world, None))
+    options = RecordOptions(
+        world_id=world_id,
+        out=out,
+        endpoints=endpoints(listen, connect, zenoh_config),
+        header=header,
+        stop_at_end=stop_at_end,
+    )
+    try:
+        raise typer.Exit(run_recorder(options))
+    except (LogError, TransportError) as exc:
+        fail(str(exc))
+
+
+@app.command()
+def info(
+    file: Annotated[Path, typer.Argument(help="A session log written by swarm record.")],
+) -> None:
+    """Describe a session log: duration, keys, message counts, frequencies, damage."""
+    from swarm.recording.info import format_info, log_info
+    from swarm.recording.logfile import LogError
+
+    try:
+        typer.echo(format_info(log_info(file)))
+    except LogError as exc:
+        fail(str(exc))
 
 
 @app.command()

@@ -46,6 +46,7 @@ log = logging.getLogger("swarm.run")
 START_TIMEOUT_S = 60.0
 END_TIMEOUT_S = 15.0
 OBSERVER = "monitor"
+RECORDER = "recorder"  # the recorder's observer token name (swarm.recording.recorder)
 REPORT_EVERY_S = 100.0  # simulated seconds between info lines on the log
 
 
@@ -69,6 +70,7 @@ class RunOptions:
     world_id: str = "run"
     progress: bool = True
     plots: bool = True
+    record: Path | None = None  # also run a recorder into this log
 
 
 class SwarmRun:
@@ -126,8 +128,28 @@ class SwarmRun:
             "--observer",
             OBSERVER,
         ]
+        if o.record is not None:
+            args += ["--observer", RECORDER]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
         return start_child("sim", args, o.out / "logs")
+
+    def _start_recorder(self, endpoint: str) -> Child:
+        o = self.options
+        assert o.record is not None
+        args = [
+            "record",
+            "--out",
+            str(o.record),
+            "--world-id",
+            o.world_id,
+            "--world",
+            o.world,
+            "--seed",
+            str(o.seed),
+            "--connect",
+            endpoint,
+        ]
+        return start_child("recorder", args, o.out / "logs")
 
     def _start_agent(self, name: str, endpoint: str) -> Child:
         o = self.options
@@ -170,6 +192,8 @@ class SwarmRun:
             declared.append(declare_liveliness_watch(session, k.alive_agents, self.inbox, "agent"))
             try:
                 self._wait(lambda: self.sim_live, "the simulator to start", [sim])
+                if o.record is not None:
+                    self.children.append(self._start_recorder(endpoint))
                 for name in self.names:
                     self.children.append(self._start_agent(name, endpoint))
                 self._wait(
@@ -187,7 +211,11 @@ class SwarmRun:
         finally:
             if progress is not None:
                 progress.close()
-            stop_children(self.children)
+            # The recorder goes last and by itself: it leaves once every producer has gone,
+            # with their last samples (a SIGTERM would cut those off).
+            recorders = [c for c in self.children if c.name == "recorder"]
+            stop_children([c for c in self.children if c.name != "recorder"])
+            stop_children(recorders, wait_first_s=END_TIMEOUT_S)
             try:
                 for entity in reversed(declared):
                     entity.undeclare()
@@ -255,7 +283,7 @@ class SwarmRun:
             expected = {
                 c.name
                 for c in self.children
-                if c.name != "sim" and (c.alive() or c.process.returncode == 0)
+                if c.name in self.metrics.robots and (c.alive() or c.process.returncode == 0)
             }
             if end_time is not None and self.metrics.complete(end_time, expected):
                 return
