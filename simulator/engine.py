@@ -17,7 +17,7 @@ import numpy as np
 import pymunk
 
 from simulator.resources import ResourceModel, ResourceStep
-from simulator.robot import clip_command, motor_step, sonar_poses
+from simulator.robot import clip_command, motor_step
 from simulator.sensors import box_segments, range_bearing, sonar_ranges
 from simulator.world import Arena
 from swarm.config import RESOURCE_TYPES, WorldConfig
@@ -34,6 +34,7 @@ from swarm.messages import (
     SonarScan,
     TaskState,
 )
+from swarm.pioneer import sonar_poses
 
 GRAVITY = 9.81
 TRACTION_MU = 0.5  # wheel-floor sliding friction coefficient

@@ -349,6 +349,46 @@ def info(
 
 
 @app.command()
+def export(
+    file: Annotated[Path, typer.Argument(help="A session log written by swarm record.")],
+    out: Annotated[Path, typer.Option("--out", help="The bag to write (must not exist).")],
+    fmt: Annotated[str, typer.Option("--format", help="rosbag2 or rosbag1.")] = "rosbag2",
+    storage: Annotated[str, typer.Option(help="rosbag2 storage: mcap or sqlite3.")] = "mcap",
+    progress: Annotated[bool, typer.Option(help="Show a progress bar.")] = True,
+) -> None:
+    """Export a session log to a ROS bag, with timestamps in simulation time."""
+    from rich.progress import Progress
+
+    from swarm.recording.export import ExportError, export_log
+    from swarm.recording.logfile import LogError
+
+    try:
+        with Progress(disable=not progress, transient=True) as bar:
+            task = bar.add_task("export", total=None)
+            result = export_log(
+                file,
+                out,
+                fmt,
+                storage,
+                progress=lambda done, total: bar.update(task, completed=done, total=total),
+            )
+    except (LogError, ExportError) as exc:
+        fail(str(exc))
+    for issue in result.issues:
+        typer.echo(
+            f"warning: {issue.what} at byte {issue.offset}: {issue.skipped_bytes} bytes skipped",
+            err=True,
+        )
+    total = sum(result.messages.values())
+    typer.echo(
+        f"wrote {total} messages on {len(result.messages)} topics to {out} "
+        f"from {result.samples} samples"
+    )
+    for reason, n in sorted(result.skipped.items()):
+        typer.echo(f"  skipped {n}: {reason}")
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     typer.echo(__version__)

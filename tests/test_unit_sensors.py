@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from simulator.engine import Engine
-from simulator.robot import sonar_poses
 from simulator.sensors import box_segments, cast_rays, range_bearing
 from swarm.config import RobotModel, load_config
+from swarm.pioneer import sonar_poses
 
 MAX = 5.0
 PAPER = load_config("paper").world

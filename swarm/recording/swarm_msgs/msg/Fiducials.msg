@@ -1,0 +1,2 @@
+std_msgs/Header header
+swarm_msgs/FiducialDetection[] detections

@@ -1,0 +1,3 @@
+std_msgs/Header header
+int64 tick
+bool on
