@@ -85,15 +85,15 @@ def die_with_parent() -> None:
         sys.exit(1)
 
 
-def parse_rtf(value: str) -> float | None:
+def parse_rtf(value: str, option: str = "--rtf") -> float | None:
     if value.strip().lower() in ("max", "lockstep", ""):
         return None
     try:
         rtf = float(value)
     except ValueError:
-        fail(f"--rtf must be 'max' or a positive number, not {value!r}")
+        rtf = math.nan
     if not (rtf > 0 and math.isfinite(rtf)):
-        fail(f"--rtf must be 'max' or a positive number, not {value!r}")
+        fail(f"{option} must be 'max' or a positive number, not {value!r}")
     return rtf
 
 
@@ -386,6 +386,44 @@ def export(
     )
     for reason, n in sorted(result.skipped.items()):
         typer.echo(f"  skipped {n}: {reason}")
+
+
+@app.command()
+def replay(
+    file: Annotated[Path, typer.Argument(help="A session log written by swarm record.")],
+    rate: Annotated[
+        str, typer.Option(help="Speed against the recording: 1 as recorded, 10 ten times, max.")
+    ] = "1",
+    world_id: Annotated[
+        str | None, typer.Option("--world", help="Publish under this world id instead.")
+    ] = None,
+    observer: Annotated[
+        list[str] | None, typer.Option(help="Wait for this observer's token first (repeatable).")
+    ] = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Publish a session log back onto Zenoh with its original timing scaled by --rate."""
+    die_with_parent()
+    setup_logging(log_level, "replay")
+    from swarm.recording.logfile import LogError
+    from swarm.recording.replay import ReplayOptions, run_replay
+
+    if world_id is not None:
+        world_id_ok(world_id)
+    options = ReplayOptions(
+        log=file,
+        rate=parse_rtf(rate),
+        world_id=world_id,
+        endpoints=endpoints(listen, connect, zenoh_config),
+        observers=tuple(observer or ()),
+    )
+    try:
+        raise typer.Exit(run_replay(options))
+    except (LogError, TransportError) as exc:
+        fail(str(exc))
 
 
 @app.command()

@@ -116,3 +116,86 @@ def test_info_on_a_bad_file_is_one_clear_line(tmp_path):
         done = swarm("info", str(path))
         assert done.returncode == 2
         assert "Traceback" not in done.stderr and "swarm: error:" in done.stderr
+
+
+def test_a_replayed_log_recorded_again_gives_the_same_samples_in_the_same_order(procs, tmp_path):
+    first = tmp_path / "first.zlog"
+    done = swarm(
+        "run",
+        "--duration",
+        "20",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+        "--no-plots",
+        "--record",
+        str(first),
+    )
+    assert done.returncode == 0, done.stderr
+    ep = new_endpoint()
+    second = tmp_path / "second.zlog"
+    procs.start("rec", "record", "--world-id", "again", "--out", str(second), "--listen", ep)
+    replayed = swarm(
+        "replay",
+        str(first),
+        "--rate",
+        "max",
+        "--world",
+        "again",
+        "--connect",
+        ep,
+        "--observer",
+        "recorder",
+    )
+    assert replayed.returncode == 0, replayed.stderr
+    assert procs.wait("rec") == 0  # it stops by itself once the replayed world ended
+    original = [
+        (s.key.replace("swarm/run/", "swarm/again/", 1), s.payload)
+        for s in LogReader.open(first).samples()
+    ]
+    again = [(s.key, s.payload) for s in LogReader.open(second).samples()]
+    assert len(original) > 4000
+    assert again == original
+
+
+def test_replay_keeps_the_recorded_timing(procs, tmp_path):
+    first = tmp_path / "first.zlog"
+    done = swarm(
+        "run",
+        "--duration",
+        "30",
+        "--out",
+        str(tmp_path / "run"),
+        "--no-progress",
+        "--no-plots",
+        "--record",
+        str(first),
+        "--rtf",
+        "20",
+    )  # 1.5 s of wall time
+    assert done.returncode == 0, done.stderr
+    ep = new_endpoint()
+    second = tmp_path / "second.zlog"
+    procs.start("rec", "record", "--world-id", "timed", "--out", str(second), "--listen", ep)
+    started = time.monotonic()
+    replayed = swarm(
+        "replay",
+        str(first),
+        "--rate",
+        "2",
+        "--world",
+        "timed",
+        "--connect",
+        ep,
+        "--observer",
+        "recorder",
+    )
+    took = time.monotonic() - started
+    assert replayed.returncode == 0, replayed.stderr
+    assert procs.wait("rec") == 0
+    recorded = list(LogReader.open(first).samples())
+    span = recorded[-1].wall - recorded[0].wall
+    assert span > 1.0
+    assert took >= span / 2 * 0.9  # it cannot go faster than rate 2 allows
+    again = list(LogReader.open(second).samples())
+    assert len(again) == len(recorded)
