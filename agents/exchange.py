@@ -255,7 +255,8 @@ class KnowledgeExchange:
         answer = ExchangeAnswer(asked.tick, snap.thresholds, snap.expert)
         query.reply(key, answer.encode())
 
-    def close(self) -> None:
+    def undeclare(self) -> None:
+        """Stop answering and undeclare everything (a peer waiting on us gives up)."""
         with self.lock:
             self.closed = True
             self.lock.notify_all()

@@ -22,7 +22,14 @@ from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
 from swarm.messages import MessageError, SenseFrame, SonarGeometry, WorldState, decode
-from swarm.transport import Endpoints, Inbound, Inbox, declare_liveliness_watch, open_session
+from swarm.transport import (
+    Endpoints,
+    Inbound,
+    Inbox,
+    close_session,
+    declare_liveliness_watch,
+    open_session,
+)
 
 log = logging.getLogger("swarm.agent")
 
@@ -66,14 +73,7 @@ class AgentProcess:
         try:
             return self._run(session, declared)
         finally:
-            try:
-                for entity in reversed(declared):
-                    if isinstance(entity, KnowledgeExchange):
-                        entity.close()
-                    else:
-                        entity.undeclare()
-            finally:
-                session.close()
+            close_session(session, declared)
 
     def _run(self, session: zenoh.Session, declared: list[Any]) -> int:
         rk = self.robot
@@ -103,7 +103,7 @@ class AgentProcess:
                 lambda stream: agent_rng(seed, name, stream),
                 self.drops,
             )
-            declared.append(exchange)  # closed before the session, like a declaration
+            declared.append(exchange)  # undeclared before the session closes
         self.core = core = AgentCore(
             self.cfg,
             self.options.mode,

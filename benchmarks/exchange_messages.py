@@ -87,7 +87,7 @@ def measure(n: int, seed: int, arena: tuple[float, float]) -> dict[str, float]:
         return results
     finally:
         for ex in exchanges:
-            ex.close()
+            ex.undeclare()
         for s in sessions:
             s.close()
         router.close()

@@ -32,7 +32,14 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, Inbound, Inbox, declare_liveliness_watch, open_session
+from swarm.transport import (
+    Endpoints,
+    Inbound,
+    Inbox,
+    close_session,
+    declare_liveliness_watch,
+    open_session,
+)
 
 log = logging.getLogger("swarm.sim")
 
@@ -139,13 +146,7 @@ class SimDriver:
             )
             return 0
         finally:
-            try:
-                for face in faces:
-                    face.undeclare()
-                for entity in reversed(declared):
-                    entity.undeclare()
-            finally:
-                session.close()
+            close_session(session, [*declared, *faces])
 
     def _declare(
         self, session: zenoh.Session, declared: list[Any], faces: list[_RobotFace]

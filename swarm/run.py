@@ -35,6 +35,7 @@ from swarm.progress import RunProgress
 from swarm.transport import (
     Endpoints,
     Inbox,
+    close_session,
     declare_liveliness_watch,
     free_port,
     loopback_endpoint,
@@ -216,12 +217,7 @@ class SwarmRun:
             recorders = [c for c in self.children if c.name == "recorder"]
             stop_children([c for c in self.children if c.name != "recorder"])
             stop_children(recorders, wait_first_s=END_TIMEOUT_S)
-            try:
-                for entity in reversed(declared):
-                    entity.undeclare()
-            finally:
-                if session is not None:
-                    session.close()
+            close_session(session, declared)
         wall_total = time.monotonic() - wall0
         return self._finish(wall_total)
 

@@ -94,6 +94,18 @@ def open_session(endpoints: Endpoints) -> zenoh.Session:
         raise TransportError(f"cannot open a Zenoh session: {exc}") from None
 
 
+def close_session(session: zenoh.Session | None, entities: Sequence[Any]) -> None:
+    """Undeclare what was declared, newest first, then close the session, even when an
+    undeclare fails: a session left open with Python callbacks can hang the interpreter
+    at exit (ZENOH_NOTES)."""
+    try:
+        for entity in reversed(entities):
+            entity.undeclare()
+    finally:
+        if session is not None:
+            session.close()
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that is free right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:

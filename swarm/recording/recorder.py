@@ -14,7 +14,7 @@ import msgpack
 from swarm import __version__
 from swarm.keys import WorldKeys
 from swarm.recording.logfile import FLUSH_PERIOD_S, LogWriter, Sample
-from swarm.transport import Endpoints, Inbox, open_session
+from swarm.transport import Endpoints, Inbox, close_session, open_session
 
 log = logging.getLogger("swarm.record")
 
@@ -86,11 +86,7 @@ class Recorder:
             log.info("recorded %d samples", self.samples)
             return 0
         finally:
-            try:
-                for entity in reversed(entities):
-                    entity.undeclare()
-            finally:
-                session.close()
+            close_session(session, entities)
 
     def _loop(self, writer: LogWriter) -> None:
         """Record until stopped or, after the world ended, until the simulator and every

@@ -19,7 +19,7 @@ import zenoh
 
 from swarm.keys import ROOT, WorldKeys
 from swarm.recording.logfile import LogReader
-from swarm.transport import Endpoints, Inbox, open_session
+from swarm.transport import Endpoints, Inbox, close_session, open_session
 
 log = logging.getLogger("swarm.replay")
 
@@ -85,11 +85,7 @@ def replay(options: ReplayOptions, stop: threading.Event) -> int:
         log.info("replayed %d samples of %s onto world %s", sent, options.log, target.world)
         return sent
     finally:
-        try:
-            for entity in reversed(entities):
-                entity.undeclare()
-        finally:
-            session.close()
+        close_session(session, entities)
 
 
 def run_replay(options: ReplayOptions) -> int:
