@@ -427,6 +427,54 @@ def replay(
 
 
 @app.command()
+def experiment(
+    name: Annotated[str, typer.Argument(help="paper (the whole protocol) or quick (a small one).")],
+    out: Annotated[Path, typer.Option(help="Results folder; run again to resume it.")] = Path(
+        "runs/experiment"
+    ),
+    trials: Annotated[
+        int | None, typer.Option(help="Trials per mode (default: the preset's).")
+    ] = None,
+    duration: Annotated[float | None, typer.Option(help="Simulated s per trial.")] = None,
+    modes: Annotated[list[str] | None, typer.Option(help="Modes to run (repeatable).")] = None,
+    robots: Annotated[int, typer.Option(min=1)] = 3,
+    world: WorldOpt = "paper",
+    seed: SeedOpt = 1,
+    jobs: Annotated[int | None, typer.Option(help="Trials at once (default: cores / 2).")] = None,
+    log_level: LogLevelOpt = "warning",
+) -> None:
+    """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
+    setup_logging(log_level, "experiment")
+    get_config(world, robots)
+    from swarm.experiment.main import ExperimentError, run_experiment
+    from swarm.experiment.protocol import preset
+
+    try:
+        protocol = preset(name, trials, duration, modes, robots, world, seed)
+    except ValueError as exc:
+        fail(str(exc))
+    workers = jobs if jobs is not None else max(1, (os.cpu_count() or 2) // 2)
+    try:
+        code = run_experiment(protocol, out, workers)
+    except ExperimentError as exc:
+        fail(str(exc))
+    raise typer.Exit(code)
+
+
+@app.command()
+def plot(
+    folder: Annotated[Path, typer.Argument(help="An experiment folder with trials.csv.")],
+) -> None:
+    """Redraw an experiment's figures from its trials.csv, without rerunning anything."""
+    from swarm.experiment.figures import plot_experiment
+
+    if not (folder / "trials.csv").is_file():
+        fail(f"no trials.csv in {folder}")
+    for path in plot_experiment(folder):
+        typer.echo(str(path))
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     typer.echo(__version__)

@@ -1,0 +1,1 @@
+"""``swarm experiment``: the paper's protocol as many real ``swarm run`` trials."""

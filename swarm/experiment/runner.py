@@ -1,0 +1,158 @@
+"""Runs an experiment's trials as real ``swarm run`` process trees, several at once.
+
+Resumable: a trial whose ``summary.json`` says it completed is never run again. A trial
+that fails is retried once, then reported as failed (never silently dropped).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from swarm.experiment.protocol import Protocol, Trial
+
+log = logging.getLogger("swarm.experiment")
+
+RETRIES = 1
+
+
+@dataclass
+class TrialState:
+    trial: Trial
+    attempts: int = 0
+    done: bool = False
+    failed: bool = False
+    wall_s: float = 0.0
+
+
+@dataclass
+class Progress:
+    total: dict[str, int]
+    done: dict[str, int] = field(default_factory=dict)
+    running: list[str] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    started: float = field(default_factory=time.monotonic)
+    run_walls: list[float] = field(default_factory=list)
+
+
+def trial_dir(out: Path, trial: Trial) -> Path:
+    return out / "trials" / trial.name
+
+
+def completed(out: Path, trial: Trial) -> bool:
+    summary = trial_dir(out, trial) / "summary.json"
+    try:
+        return bool(json.loads(summary.read_text()).get("completed"))
+    except (OSError, ValueError):
+        return False
+
+
+def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "swarm",
+        "run",
+        "--mode",
+        trial.mode,
+        "--seed",
+        str(trial.seed),
+        "--duration",
+        str(protocol.duration),
+        "--robots",
+        str(protocol.robots),
+        "--world",
+        protocol.world,
+        "--world-id",
+        trial.world_id,
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-plots",
+    ]
+
+
+def run_trials(
+    protocol: Protocol,
+    out: Path,
+    jobs: int,
+    on_progress: Callable[[Progress], None] | None = None,
+    should_stop: Callable[[], bool] = lambda: False,
+) -> Progress:
+    """Run every trial not yet completed; return how it went."""
+    trials = protocol.all_trials()
+    progress = Progress(
+        total={m: n for m, n in protocol.trials.items()}, done={m: 0 for m in protocol.trials}
+    )
+    todo: list[TrialState] = []
+    for trial in trials:
+        if completed(out, trial):
+            progress.done[trial.mode] += 1
+        else:
+            todo.append(TrialState(trial))
+    running: dict[str, tuple[TrialState, subprocess.Popen[bytes], float]] = {}
+    try:
+        while (todo or running) and not should_stop():
+            while todo and len(running) < jobs:
+                state = todo.pop(0)
+                state.attempts += 1
+                folder = trial_dir(out, state.trial)
+                folder.mkdir(parents=True, exist_ok=True)
+                with (folder / "run.log").open("ab") as fh:
+                    proc = subprocess.Popen(
+                        _command(protocol, state.trial, folder),
+                        stdout=fh,
+                        stderr=subprocess.STDOUT,
+                        stdin=subprocess.DEVNULL,
+                    )
+                running[state.trial.name] = (state, proc, time.monotonic())
+            progress.running = sorted(running)
+            if on_progress:
+                on_progress(progress)
+            finished = _wait_any([p for _, p, _ in running.values()], timeout=0.5)
+            for name in [n for n, (_, p, _) in running.items() if p in finished]:
+                state, proc, t0 = running.pop(name)
+                if proc.returncode == 0 and completed(out, state.trial):
+                    progress.done[state.trial.mode] += 1
+                    progress.run_walls.append(time.monotonic() - t0)
+                elif state.attempts <= RETRIES:
+                    log.warning("trial %s failed (exit %s); retrying", name, proc.returncode)
+                    todo.insert(0, state)
+                else:
+                    log.error(
+                        "trial %s failed twice; see %s",
+                        name,
+                        trial_dir(out, state.trial) / "run.log",
+                    )
+                    progress.failed.append(name)
+    finally:
+        for _, proc, _ in running.values():  # interrupted: stop what runs, keep what is done
+            proc.terminate()
+        for _, proc, _ in running.values():
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+    progress.running = []
+    if on_progress:
+        on_progress(progress)
+    return progress
+
+
+def _wait_any(
+    procs: list[subprocess.Popen[bytes]], timeout: float
+) -> list[subprocess.Popen[bytes]]:
+    """The processes that have exited, waiting up to ``timeout`` for the first one."""
+    deadline = time.monotonic() + timeout
+    while True:
+        done = [p for p in procs if p.poll() is not None]
+        if done or time.monotonic() >= deadline:
+            return done
+        time.sleep(0.05)  # supervision of whole runs, not part of any result

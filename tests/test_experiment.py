@@ -1,0 +1,158 @@
+"""``swarm experiment``: statistics against scipy, fair world draws, resume, outputs."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from scipy import stats
+
+from swarm.experiment.protocol import preset
+from swarm.experiment.stats import compare, first_lasting_lead, mean_ci
+
+
+def test_mean_ci_on_known_data():
+    ci = mean_ci([1, 2, 3, 4, 5])
+    low, high = stats.t.interval(0.95, 4, loc=3, scale=stats.sem([1, 2, 3, 4, 5]))
+    assert ci.mean == 3 and ci.n == 5
+    assert ci.low == pytest.approx(low) and ci.high == pytest.approx(high)
+    assert ci.high - ci.mean == pytest.approx(2.7764451 * math.sqrt(2.5) / math.sqrt(5))
+    one = mean_ci([7.0])
+    assert (one.mean, one.low, one.high) == (7.0, 7.0, 7.0)
+    assert math.isnan(mean_ci([]).mean)
+
+
+def test_tests_match_scipy_on_known_data():
+    a, b = [5.1, 4.9, 6.2, 5.8, 6.0, 5.5], [4.1, 4.5, 3.9, 5.0, 4.4]
+    c = compare("a", a, "b", b)
+    t = stats.ttest_ind(a, b, equal_var=False)
+    u = stats.mannwhitneyu(a, b, alternative="two-sided")
+    assert (c.welch_t, c.welch_p) == pytest.approx((t.statistic, t.pvalue))
+    assert (c.mannwhitney_u, c.mannwhitney_p) == pytest.approx((u.statistic, u.pvalue))
+    assert c.welch_t > 3 and c.welch_p < 0.01
+    assert math.isnan(compare("a", [1.0], "b", [2.0, 3.0]).welch_p)
+
+
+def test_first_lasting_lead():
+    times = [0, 1, 2, 3, 4]
+    same = [1.0, 1.1, 0.9, 1.0]
+    high = [5.0, 5.1, 4.9, 5.0]
+    a = [same, high, same, high, high]  # ahead at 1, falls back at 2, ahead for good from 3
+    b = [same, same, same, same, same]
+    assert first_lasting_lead(times, a, b) == 3
+    assert first_lasting_lead(times, b, a) is None
+
+
+def test_trial_i_of_every_mode_gets_the_same_seed():
+    p = preset("paper")
+    assert p.trials == {"random": 10, "rl": 30, "hybrid": 30} and p.duration == 7200
+    seeds = {}
+    for t in p.all_trials():
+        seeds.setdefault(t.index, set()).add(t.seed)
+    assert all(len(s) == 1 for s in seeds.values())
+    assert len({next(iter(s)) for s in seeds.values()}) == 30
+    with pytest.raises(ValueError):
+        preset("paper", modes=["greedy"])
+    with pytest.raises(ValueError):
+        preset("bogus")
+
+
+def experiment(out: Path, *extra: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "swarm",
+            "experiment",
+            "quick",
+            "--trials",
+            "2",
+            "--duration",
+            "60",
+            "--out",
+            str(out),
+            *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def test_an_interrupted_experiment_resumes_without_rerunning_anything(tmp_path):
+    out = tmp_path / "exp"
+    proc = experiment(out, "--jobs", "1")
+    deadline = time.monotonic() + 180
+    first = out / "trials" / "random-000" / "summary.json"
+    while not first.exists() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.1)  # waiting for an outcome, bounded by the deadline
+    assert first.exists()
+    os.kill(proc.pid, signal.SIGINT)
+    proc.communicate(timeout=120)
+    assert proc.returncode == 130
+    done_before = {p: p.stat().st_mtime_ns for p in out.glob("trials/*/summary.json")}
+    assert first in done_before
+    again = experiment(out, "--jobs", "2")
+    text = again.communicate(timeout=300)[0]
+    assert again.returncode == 0, text
+    for path, mtime in done_before.items():
+        assert path.stat().st_mtime_ns == mtime  # not rerun
+    assert len(list(out.glob("trials/*/summary.json"))) == 6
+    for name in ("trials.csv", "report.md", "report.html", "protocol.json"):
+        assert (out / name).stat().st_size > 100
+    for fig in ("thresholds", "lifetime", "performance", "final_performance"):
+        assert (out / f"{fig}.png").stat().st_size > 5000
+        assert (out / f"{fig}.svg").read_text().lstrip().startswith("<?xml")
+    report = (out / "report.md").read_text()
+    assert "hybrid vs rl" in report and "rl vs random" in report and "The paper beside" in report
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == 4
+    # The same world in every mode: trial i starts the same robots at the same places with
+    # the same thresholds.
+    with (out / "trials.csv").open() as fh:
+        rows = [r for r in csv.DictReader(fh) if float(r["time"]) == 0.0]
+    starts: dict[tuple[str, str], set] = {}
+    for r in rows:
+        index = r["trial"].split("-")[1]
+        starts.setdefault((index, r["robot"]), set()).add((r["threshold_R"], r["threshold_B"]))
+    assert all(len(s) == 1 for s in starts.values())
+    positions: dict[tuple[str, str], set] = {}
+    for folder in out.glob("trials/*"):
+        index = folder.name.split("-")[1]
+        with (folder / "metrics.csv").open() as fh:
+            for r in csv.DictReader(fh):
+                if float(r["time"]) == 0.0:
+                    positions.setdefault((index, r["robot"]), set()).add((r["x"], r["y"]))
+    assert all(len(s) == 1 for s in positions.values()) and len(positions) == 6
+    # swarm plot redraws the figures from the CSV alone.
+    for fig in out.glob("*.png"):
+        fig.unlink()
+    replot = subprocess.run(
+        [sys.executable, "-m", "swarm", "plot", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert replot.returncode == 0, replot.stderr
+    assert len(list(out.glob("*.png"))) == 4
+
+
+def test_another_experiment_in_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "exp"
+    out.mkdir()
+    (out / "protocol.json").write_text('{"preset": "paper"}')
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "experiment", "quick", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2 and "another experiment" in done.stderr
