@@ -440,7 +440,9 @@ def experiment(
     robots: Annotated[int, typer.Option(min=1)] = 3,
     world: WorldOpt = "paper",
     seed: SeedOpt = 1,
-    jobs: Annotated[int | None, typer.Option(help="Trials at once (default: cores / 2).")] = None,
+    jobs: Annotated[
+        int | None, typer.Option(help="Trials at once (default: the number of cores).")
+    ] = None,
     log_level: LogLevelOpt = "warning",
 ) -> None:
     """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
@@ -453,7 +455,7 @@ def experiment(
         protocol = preset(name, trials, duration, modes, robots, world, seed)
     except ValueError as exc:
         fail(str(exc))
-    workers = jobs if jobs is not None else max(1, (os.cpu_count() or 2) // 2)
+    workers = jobs if jobs is not None else max(1, os.cpu_count() or 1)
     try:
         code = run_experiment(protocol, out, workers)
     except ExperimentError as exc:
