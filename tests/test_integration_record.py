@@ -104,6 +104,9 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_log(procs, tmp_path):
     assert statuses and statuses[-1].time >= status_at_kill.time - 1.0 * 50
     shown = swarm("info", str(log))
     assert shown.returncode == 0, shown.stderr
+    # Started without --world: the configuration comes from the recorded world state.
+    assert "configuration: world/state sample" in shown.stdout
+    assert log_info(log).header["config"]["world"]["robots"] == 1
     exported = swarm("export", str(log), "--out", str(tmp_path / "bag"), "--no-progress")
     assert exported.returncode == 0, exported.stderr
     assert "wrote" in exported.stdout

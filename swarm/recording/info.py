@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm.messages import MessageError, WorldState, decode
 from swarm.recording.logfile import LogIssue, LogReader
 
 
@@ -21,6 +22,7 @@ class LogInfo:
     wall_start: float | None = None
     wall_end: float | None = None
     issues: list[LogIssue] = field(default_factory=list)
+    config_source: str = "header"  # or "world/state sample", or "none"
 
     @property
     def sim_duration(self) -> float:
@@ -36,8 +38,13 @@ class LogInfo:
 
 def log_info(path: str | Path) -> LogInfo:
     reader = LogReader.open(path)
-    info = LogInfo(reader.path, reader.header)
+    info = LogInfo(reader.path, dict(reader.header))
+    if not info.header.get("config"):
+        info.config_source = "none"
+    world_state = f"swarm/{info.header.get('world_id', '')}/world/state"
     for s in reader.samples():
+        if info.config_source == "none" and s.key == world_state:
+            _config_from_world_state(info, s.payload)
         info.samples += 1
         info.counts[s.key] += 1
         if s.sim_time is not None:
@@ -51,12 +58,28 @@ def log_info(path: str | Path) -> LogInfo:
     return info
 
 
+def _config_from_world_state(info: LogInfo, payload: bytes) -> None:
+    """A recorder started without --world learns the configuration from the world itself."""
+    try:
+        state = decode(WorldState, payload)
+    except MessageError:
+        return
+    world = state.info.get("world") if isinstance(state.info, dict) else None
+    if isinstance(world, dict):
+        info.header["config"] = {"world": world}
+        info.header.setdefault("seed", state.seed)
+        if info.header.get("seed") is None:
+            info.header["seed"] = state.seed
+        info.config_source = "world/state sample"
+
+
 def format_info(info: LogInfo) -> str:
     h = info.header
     lines = [
         f"file:       {info.path}",
         f"software:   {h.get('software', '?')}",
-        f"world:      {h.get('world_id', '?')}   seed: {h.get('seed', '-')}",
+        f"world:      {h.get('world_id', '?')}   seed: {h.get('seed', '-')}   "
+        f"configuration: {info.config_source}",
         f"samples:    {info.samples}",
         f"sim time:   {info.sim_start if info.sim_start is not None else '-'} .. "
         f"{info.sim_end if info.sim_end is not None else '-'} s ({info.sim_duration:.1f} s)",
