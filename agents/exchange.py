@@ -237,6 +237,10 @@ class KnowledgeExchange:
             self.drops.drop("invalid exchange query", key, str(exc))
             return
         with self.lock:
+            latest = max(self.snapshots) if self.snapshots else 0
+            if asked.tick > latest + SNAPSHOTS_KEPT or asked.tick < latest - SNAPSHOTS_KEPT:
+                self.drops.drop("exchange query out of time", key, f"tick {asked.tick}")
+                return
             if (asked.tick, payload) in self.answered:
                 return  # the same query through a second cell
             self.answered.add((asked.tick, payload))

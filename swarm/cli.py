@@ -227,6 +227,7 @@ def run(
 ) -> None:
     """Start a simulator and one agent process per robot on loopback; write summary.json,
     metrics.csv and plots to --out."""
+    die_with_parent()
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
     world_id_ok(world_id)

@@ -18,9 +18,9 @@ class Trial:
     def name(self) -> str:
         return f"{self.mode}-{self.index:03d}"
 
-    @property
-    def world_id(self) -> str:
-        return f"exp-{self.mode}-{self.index}"
+    def world_id(self, tag: str) -> str:
+        """The trial's key prefix; ``tag`` keeps two experiments at once apart."""
+        return f"exp{tag}-{self.mode}-{self.index}"
 
 
 @dataclass(frozen=True)
@@ -67,8 +67,8 @@ def preset(
             raise ValueError(f"unknown mode {unknown[0]!r}: random, rl or hybrid")
         per_mode = {m: per_mode.get(m, 3) for m in modes}
     if trials is not None:
-        if trials < 1:
-            raise ValueError("--trials must be at least 1")
+        if not 1 <= trials <= 999:
+            raise ValueError("--trials must be between 1 and 999")
         per_mode = {m: trials for m in per_mode}
     d = default_duration if duration is None else duration
     if not d > 0:

@@ -81,6 +81,7 @@ def build_report(protocol: Protocol, out: Path, failed: list[str], wall_s: float
                     f"| {a} vs {b} | {label} | {c.welch_t:.2f} | {_p(c.welch_p)} | "
                     f"{c.mannwhitney_u:.0f} | {_p(c.mannwhitney_p)} |"
                 )
+    results["means"] = {m: float(np.mean(v)) for m, v in points.items() if v}
     rows = load_tidy(out / "trials.csv")
     leads = {}
     if "hybrid" in points and "rl" in points:
@@ -108,14 +109,19 @@ def build_report(protocol: Protocol, out: Path, failed: list[str], wall_s: float
                 )
             )
     hybrid = summaries.get("hybrid", [])
-    if hybrid:
-        finals = np.array([r["thresholds"] for s in hybrid for r in s["robots"] if r["thresholds"]])
+    per_trial = []  # robots of one trial exchange with each other: one value per trial
+    for summary in hybrid:
+        robot_thresholds = [r["thresholds"] for r in summary["robots"] if r["thresholds"]]
+        if robot_thresholds:
+            per_trial.append(np.mean(np.array(robot_thresholds), axis=0))
+    if per_trial:
+        finals = np.array(per_trial)
         lines += [
             "",
-            "## Thresholds reached (hybrid, every robot at the end)",
+            "## Thresholds reached (hybrid, at the end)",
             "",
             f"- t_R: {_fmt(mean_ci(finals[:, 0]), 3)}, t_B: {_fmt(mean_ci(finals[:, 1]), 3)} "
-            f"(mean [95% CI] over {len(finals)} robots)",
+            f"(mean [95% CI] over {len(finals)} trials of the robots' mean)",
         ]
     lines += [
         "",
@@ -138,6 +144,13 @@ def build_report(protocol: Protocol, out: Path, failed: list[str], wall_s: float
     return "\n".join(lines) + "\n"
 
 
+def _gain(results: dict, a: str, b: str) -> float | None:
+    means = results.get("means", {})
+    if a not in means or b not in means or not means[b]:
+        return None
+    return means[a] / means[b] - 1.0
+
+
 def _claims(results: dict, leads: dict) -> list[str]:
     def verdict(key: tuple, greater: bool = True) -> tuple[str, str]:
         c = results.get(key)
@@ -146,9 +159,11 @@ def _claims(results: dict, leads: dict) -> list[str]:
         better = c.welch_t > 0
         sig = c.welch_p < 0.05
         text = f"t = {c.welch_t:.2f}, p = {_p(c.welch_p)}"
-        return text, (
-            "yes" if better == greater and sig else "partly" if better == greater else "no"
-        )
+        if better == greater and sig:
+            return text, "yes"
+        if not sig:
+            return text, "not significant"
+        return text, "no: the other way round"
 
     rows = []
     for label, key in (
@@ -158,17 +173,21 @@ def _claims(results: dict, leads: dict) -> list[str]:
         text, ok = verdict(key)
         rows.append(f"| {label} | {text} | {ok} |")
     c = results.get(("rl", "random", "task points"))
-    if c is None or math.isnan(c.welch_t):
+    gain = _gain(results, "rl", "random")
+    if c is None or math.isnan(c.welch_t) or gain is None:
         rows.append("| rl is only a little better than random | not measured | - |")
     else:
-        a_little = c.welch_t > 0 and c.welch_p >= 0.001  # ahead, but not overwhelmingly
-        rows.append(
-            f"| rl is only a little better than random | t = {c.welch_t:.2f}, "
-            f"p = {_p(c.welch_p)} | {'yes' if a_little else 'no'} |"
-        )
+        text = f"{gain:+.0%} task points, t = {c.welch_t:.2f}, p = {_p(c.welch_p)}"
+        if c.welch_p >= 0.05:
+            ok = "no significant difference"
+        elif c.welch_t > 0:
+            ok = "yes" if gain < 0.5 else "no: much better (> +50%)"
+        else:
+            ok = "no: rl is worse"
+        rows.append(f"| rl is only a little better than random | {text} | {ok} |")
     t = leads.get("performance")
     rows.append(
-        "| the difference is significant after about 5000 s | "
+        "| the difference is significant after about 5000 s (3000-6000 s accepted) | "
         + (f"from {t:.0f} s (performance)" if t is not None else "never lasting")
         + f" | {'yes' if t is not None and 3000 <= t <= 6000 else 'no'} |"
     )

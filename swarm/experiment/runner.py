@@ -6,11 +6,15 @@ that fails is retried once, then reported as failed (never silently dropped).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import os
+import signal
 import subprocess
 import sys
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -53,6 +57,12 @@ def completed(out: Path, trial: Trial) -> bool:
         return False
 
 
+def _tag(trial_folder: Path) -> str:
+    """A short tag of the experiment folder, so that experiments run at once never share a
+    world prefix."""
+    return format(zlib.crc32(str(trial_folder.resolve().parent.parent).encode()), "08x")
+
+
 def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
     return [
         sys.executable,
@@ -70,7 +80,7 @@ def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
         "--world",
         protocol.world,
         "--world-id",
-        trial.world_id,
+        trial.world_id(_tag(out)),
         "--out",
         str(out),
         "--no-progress",
@@ -110,6 +120,8 @@ def run_trials(
                         stdout=fh,
                         stderr=subprocess.STDOUT,
                         stdin=subprocess.DEVNULL,
+                        start_new_session=True,
+                        env={**os.environ, "SWARM_DIE_WITH_PARENT": "1"},
                     )
                 running[state.trial.name] = (state, proc, time.monotonic())
             progress.running = sorted(running)
@@ -132,18 +144,24 @@ def run_trials(
                     )
                     progress.failed.append(name)
     finally:
-        for _, proc, _ in running.values():  # interrupted: stop what runs, keep what is done
-            proc.terminate()
+        # Interrupted: stop what runs (each trial's whole process group), keep what is done.
+        for _, proc, _ in running.values():
+            _signal_group(proc, signal.SIGTERM)
         for _, proc, _ in running.values():
             try:
                 proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
-                proc.kill()
+                _signal_group(proc, signal.SIGKILL)
                 proc.wait()
     progress.running = []
     if on_progress:
         on_progress(progress)
     return progress
+
+
+def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, sig)
 
 
 def _wait_any(

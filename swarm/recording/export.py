@@ -136,7 +136,11 @@ def export_log(
             if not converted:
                 result.skipped["not exported (sense bundle or unknown key)"] += 1
             for topic, msgtype, msg, stamp in converted:
-                bag.write(topic, msgtype, msg, stamp)
+                try:
+                    bag.write(topic, msgtype, msg, stamp)
+                except (ValueError, TypeError, OverflowError) as exc:
+                    result.skipped[f"not serializable: {type(exc).__name__}"] += 1
+                    continue
                 result.messages[topic] += 1
             if progress is not None and (i % 500 == 0 or i == len(samples) - 1):
                 progress(i + 1, len(samples))

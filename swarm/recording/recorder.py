@@ -118,6 +118,12 @@ class Recorder:
                     ended = True
             if self.options.stop_at_end and ended and not producers and drain_until is None:
                 drain_until = time.monotonic() + END_DRAIN_S
+        for item in self.inbox.drain():  # stopped: what was received is still written
+            if item.tag == "s":
+                last_time = sim_time_of(item.payload, last_time)
+                kind = "put" if item.alive else "delete"
+                writer.write_sample(Sample(item.key, last_time, time.time(), kind, item.payload))
+                self.samples += 1
 
 
 def _says_ended(payload: bytes) -> bool:

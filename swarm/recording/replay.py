@@ -45,10 +45,6 @@ def replay(options: ReplayOptions, stop: threading.Event) -> int:
     reader = LogReader.open(options.log)
     old = str(reader.header.get("world_id", "default"))
     target = WorldKeys(options.world_id or old)
-    for issue in reader.issues:
-        log.warning(
-            "%s at byte %d: %d bytes skipped", issue.what, issue.offset, issue.skipped_bytes
-        )
     session = open_session(options.endpoints)
     entities: list[Any] = []
     sent = 0
@@ -82,6 +78,10 @@ def replay(options: ReplayOptions, stop: threading.Event) -> int:
             else:
                 session.delete(key, congestion_control=block)
             sent += 1
+        for issue in reader.issues:  # found while reading, so known only now
+            log.warning(
+                "%s at byte %d: %d bytes skipped", issue.what, issue.offset, issue.skipped_bytes
+            )
         log.info("replayed %d samples of %s onto world %s", sent, options.log, target.world)
         return sent
     finally:
