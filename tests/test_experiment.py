@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -98,7 +99,13 @@ def test_an_interrupted_experiment_resumes_without_rerunning_anything(tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     proc.communicate(timeout=120)
     assert proc.returncode == 130
-    done_before = {p: p.stat().st_mtime_ns for p in out.glob("trials/*/summary.json")}
+    # Trials that completed before the interruption (the interrupted one wrote a summary
+    # too, marked not completed: that one is run again).
+    done_before = {
+        p: p.stat().st_mtime_ns
+        for p in out.glob("trials/*/summary.json")
+        if json.loads(p.read_text())["completed"]
+    }
     assert first in done_before
     again = experiment(out, "--jobs", "2")
     text = again.communicate(timeout=300)[0]
