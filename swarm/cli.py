@@ -478,6 +478,39 @@ def plot(
 
 
 @app.command()
+def router(
+    config: Annotated[
+        Path | None,
+        typer.Option("--config", help="A Zenoh json5 router configuration (deploy/router.json5)."),
+    ] = None,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Run a Zenoh router (router mode, from the Python package: no zenohd needed)."""
+    setup_logging(log_level, "router")
+    import threading
+
+    from swarm.transport import open_session
+
+    listen = listen or ([] if config is not None else ["tcp/127.0.0.1:7447"])
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        session = open_session(endpoints(listen, connect, config, mode="router"))
+    except TransportError as exc:
+        fail(str(exc))
+    logging.getLogger("swarm.router").info(
+        "Zenoh router %s listening on %s", session.zid(), ", ".join(listen) or "its config"
+    )
+    try:
+        stop.wait()
+    finally:
+        session.close()
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     typer.echo(__version__)

@@ -66,9 +66,9 @@ class ProcessGroup:
 class Observer:
     """A Zenoh session in the test process that records a world's samples."""
 
-    def __init__(self, endpoint: str, world_id: str) -> None:
+    def __init__(self, endpoint: str, world_id: str, mode: str = "peer") -> None:
         self.keys = WorldKeys(world_id)
-        self.session = open_session(Endpoints(connect=(endpoint,)))
+        self.session = open_session(Endpoints(connect=(endpoint,), mode=mode))
         self.inbox = Inbox()
         self.entities: list[Any] = []
         self.status: dict[str, list[RobotStatus]] = {}
