@@ -511,6 +511,22 @@ def router(
 
 
 @app.command()
+def launch(
+    manifest: Annotated[Path, typer.Argument(help="A deployment manifest (TOML), see deploy/.")],
+    host: Annotated[str, typer.Option("--host", help="Which host of the manifest this is.")],
+    logs: Annotated[Path, typer.Option(help="Folder for the processes' logs.")] = Path("logs"),
+) -> None:
+    """Start the processes of one host of a deployment and restart them when they crash."""
+    setup_logging("info", "launch")
+    from swarm.launch import run_launch
+
+    try:
+        raise typer.Exit(run_launch(manifest, host, logs))
+    except ConfigError as exc:
+        fail(str(exc))
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     typer.echo(__version__)
