@@ -106,3 +106,15 @@ def test_a_bad_manifest_is_one_clear_line(tmp_path):
         )
         assert done.returncode == 2 and "swarm: error:" in done.stderr
         assert "Traceback" not in done.stderr
+
+
+def test_the_shipped_example_manifest_parses():
+    from swarm.launch import load_manifest
+
+    lab = Path(__file__).resolve().parents[1] / "deploy" / "lab.toml"
+    laptop = load_manifest(lab, "laptop")
+    assert [s.kind for s in laptop] == ["router", "sim", "record"]
+    for host, robot in (("pioneer1", "r0"), ("pioneer2", "r1"), ("pioneer3", "r2")):
+        (agent,) = load_manifest(lab, host)
+        assert agent.kind == "agent" and agent.args[agent.args.index("--robot") + 1] == robot
+        assert "--zenoh-config" in agent.args and "hybrid" in agent.args
