@@ -6,14 +6,14 @@ A manifest (TOML) names the hosts of a deployment and what runs on each:
     world_id = "lab"
     seed = 1
     world = "paper"
-    connect = ["tcp/192.0.2.10:7447"]      # where clients find the router
+    connect = ["tcp/ROUTER_ADDRESS:7447"]  # where clients find the router
     zenoh_config = "deploy/client.json5"   # for every process but the router
 
     [[hosts]]
     name = "base"
     [[hosts.processes]]
     kind = "router"                        # router, sim, agent, record
-    listen = ["tcp/0.0.0.0:7447"]
+    listen = ["tcp/ROUTER_ADDRESS:7447"]
     [[hosts.processes]]
     kind = "sim"
     args = ["--duration", "7200"]
