@@ -98,6 +98,19 @@ class Observer:
         key = self.keys.robot(robot).odom
         self.entities.append(self.session.declare_subscriber(key, self.inbox.callback("odom")))
 
+    def exchange_events(self, robot: str) -> list:
+        """A list that fills with the ExchangeEvents of ``robot``'s agent."""
+        from swarm.messages import ExchangeEvent
+
+        events: list = []
+        key = self.keys.robot(robot).exchange_events
+        self.entities.append(
+            self.session.declare_subscriber(
+                key, lambda s: events.append(decode(ExchangeEvent, s.payload.to_bytes()))
+            )
+        )
+        return events
+
     def declare_observer_token(self, name: str = "test") -> None:
         self.entities.append(
             self.session.liveliness().declare_token(self.keys.alive_observer(name))

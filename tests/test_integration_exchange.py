@@ -15,7 +15,7 @@ import zenoh
 
 from agents.core import initial_thresholds
 from swarm.config import load_config
-from swarm.messages import ExchangeEvent, ExchangeQuery, decode
+from swarm.messages import ExchangeQuery, decode
 from tests.procs import Observer, new_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -171,14 +171,8 @@ def test_a_hostile_peer_changes_nothing_and_is_counted_and_the_wire_is_anonymous
     )
     obs = Observer(ep, wid)
     seen: list = []
-    events: list[ExchangeEvent] = []
     obs.entities.append(hostile_peer(obs, seen))
-    obs.entities.append(
-        obs.session.declare_subscriber(
-            obs.keys.robot("r0").exchange_events,
-            lambda s: events.append(decode(ExchangeEvent, s.payload.to_bytes())),
-        )
-    )
+    events = obs.exchange_events("r0")
     try:
         procs.start(
             "r0",
@@ -263,13 +257,7 @@ def test_an_agent_joining_mid_run_takes_part(procs, tmp_path):
         "3",
     )
     obs = Observer(ep, wid)
-    events: list[ExchangeEvent] = []
-    obs.entities.append(
-        obs.session.declare_subscriber(
-            obs.keys.robot("r2").exchange_events,
-            lambda s: events.append(decode(ExchangeEvent, s.payload.to_bytes())),
-        )
-    )
+    events = obs.exchange_events("r2")
     common = ["--mode", "hybrid", "--world", str(world), "--world-id", wid, "--connect", ep]
     try:
         for r in ("r0", "r1"):
@@ -324,16 +312,10 @@ def test_a_peer_that_never_answers_is_cut_off_by_the_timeout(procs, tmp_path):
     )
     obs = Observer(ep, wid)
     held: list = []  # queries we keep and never answer: the asker can only time out
-    events: list[ExchangeEvent] = []
     obs.entities.append(
         obs.session.declare_queryable(f"{obs.keys.prefix}/exchange/**", held.append)
     )
-    obs.entities.append(
-        obs.session.declare_subscriber(
-            obs.keys.robot("r0").exchange_events,
-            lambda s: events.append(decode(ExchangeEvent, s.payload.to_bytes())),
-        )
-    )
+    events = obs.exchange_events("r0")
     try:
         procs.start(
             "r0",
