@@ -2,7 +2,7 @@
 
 Like a Gymnasium policy it can run alone (tests, notebooks): feed it
 :class:`~swarm.messages.SenseFrame` objects and it answers each with an
-:class:`AgentOutput`. The process in :mod:`agents.process` wires it to Zenoh; the
+:class:`AgentOutput`. The host in :mod:`agents.host` wires it to a transport; the
 knowledge exchange (hybrid mode) plugs in through :class:`ThresholdExchange`.
 """
 
@@ -27,15 +27,18 @@ class ThresholdExchange(Protocol):
 
     ``on_frame`` runs at the tick boundary, before the frame is used (offers received
     during the last tick are applied there); ``on_death`` when the frame shows a death;
-    ``after_frame`` once the frame has been answered (the agent's state as of this tick
-    is final: peers may be answered from it, and this agent may ask).
+    ``share`` once the frame has been answered (the agent's state as of this tick is
+    final: peers may be answered from it); ``ask`` after every agent of the host has
+    shared its state of the tick (this agent may ask its peers).
     """
 
     def on_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
-    def after_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
+    def share(self, core: AgentCore, frame: SenseFrame) -> None: ...
+
+    def ask(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
 
 class FixedThresholds:
@@ -47,7 +50,10 @@ class FixedThresholds:
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
         return None
 
-    def after_frame(self, core: AgentCore, frame: SenseFrame) -> None:
+    def share(self, core: AgentCore, frame: SenseFrame) -> None:
+        return None
+
+    def ask(self, core: AgentCore, frame: SenseFrame) -> None:
         return None
 
 

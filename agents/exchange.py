@@ -1,13 +1,17 @@
 """The knowledge exchange on the wire (hybrid mode): anonymous, range-gated, peer to peer.
 
-Each agent declares a queryable on the grid cell it stands in and one on ``exchange/all``.
-At its exchange phase it asks the 9 cells around it; peers within the radius answer with
-their thresholds and expert state, and fuse the asker's offer at their next tick
-boundary. After a death it asks everyone and fuses D = A. See docs/protocol.md for the
-readings, and agents/knowledge.py for the mathematics.
+Each agent declares queryables on the grid cells it stands in or near (within
+:data:`CELL_MARGIN`) and one on ``exchange/all``. At its exchange phase it asks the 9 cells
+around it; peers within the radius answer with their thresholds and expert state, and
+fuse the asker's offer at their next tick boundary. After a death it asks everyone and
+fuses D = A. See docs/protocol.md for the readings, and agents/knowledge.py for the
+mathematics.
 
-Threads: Zenoh runs ``_on_query`` on its own threads; everything else runs on the agent's
-main thread. They share the snapshots and the pending offers under one condition lock.
+Agents hosted in the same process (:class:`LocalPeers`) ask each other directly, with
+the same answers: a transport query leaves out its own session's queryables.
+
+Threads: the transport runs ``_on_query`` on its own threads; everything else runs on the
+host's main thread. They share the snapshots and the pending offers under one lock.
 """
 
 from __future__ import annotations
@@ -20,9 +24,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import zenoh
-
 from agents.knowledge import Offer, fuse, order_offers
+from swarm.bus import Bus
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.keys import RobotKeys, WorldKeys
@@ -41,6 +44,17 @@ if TYPE_CHECKING:
 log = logging.getLogger("swarm.exchange")
 
 SNAPSHOTS_KEPT = 50  # ticks of history a peer can answer from
+# Queryables cover every cell within this distance (m) of the agent: more than it can
+# move in a tick, so that the cell it stands in at the next tick is declared before the
+# tick begins, and an asker in range always finds it.
+CELL_MARGIN = 0.25
+
+
+class LocalPeers:
+    """The exchanges of agents hosted in one process: they answer each other in memory."""
+
+    def __init__(self) -> None:
+        self.members: list[KnowledgeExchange] = []
 
 
 @dataclass(frozen=True)
@@ -59,14 +73,15 @@ class KnowledgeExchange:
 
     def __init__(
         self,
-        session: zenoh.Session,
+        bus: Bus,
         world: WorldKeys,
         robot: RobotKeys,
         cfg: SwarmConfig,
         rng_for: Callable[[str], Any],
         drops: DropCounter,
+        local: LocalPeers | None = None,
     ) -> None:
-        self.session = session
+        self.bus = bus
         self.world = world
         self.cfg = cfg.exchange
         self.dt = cfg.world.dt
@@ -76,16 +91,16 @@ class KnowledgeExchange:
         # in the same tick (which would fuse the pair twice).
         self.phase = rng_for("exchange-phase").randrange(self.period_ticks)
         self.drops = drops
-        self.events = session.declare_publisher(
-            robot.exchange_events, congestion_control=zenoh.CongestionControl.BLOCK
-        )
+        self.events = bus.publisher(robot.exchange_events)
+        self.local = local if local is not None else LocalPeers()
+        self.local.members.append(self)
         self.lock = threading.Condition()
         self.snapshots: OrderedDict[int, Snapshot] = OrderedDict()
         self.pending: list[Offer] = []
         self.answered: set[tuple[int, bytes]] = set()
         self.death_pending = False
-        self.cells: list[tuple[tuple[int, int], Any]] = []  # the current cell last
-        self.all_queryable = session.declare_queryable(
+        self.cells: dict[tuple[int, int], Any] = {}  # cell -> its queryable
+        self.all_queryable = bus.queryable(
             world.exchange_all, self._on_query_for(world.exchange_all)
         )
         self.closed = False
@@ -100,10 +115,10 @@ class KnowledgeExchange:
             self._fuse(core, frame, "peer", [offer], dropped=0)
 
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
-        self.death_pending = True  # asked after this frame is answered, see after_frame
+        self.death_pending = True  # asked after this frame is answered, see ask
 
-    def after_frame(self, core: AgentCore, frame: SenseFrame) -> None:
-        """The agent's state as of this tick is final: publish it, then ask if it is time."""
+    def share(self, core: AgentCore, frame: SenseFrame) -> None:
+        """The agent's state as of this tick is final: answer queries of this tick from it."""
         snap = Snapshot(
             frame.tick, tuple(core.thresholds), core.expert.value, frame.odom.x, frame.odom.y
         )
@@ -113,7 +128,14 @@ class KnowledgeExchange:
                 self.snapshots.popitem(last=False)
             self.answered = {a for a in self.answered if a[0] > frame.tick - SNAPSHOTS_KEPT}
             self.lock.notify_all()
-        self._move_to(self._cell(snap.x, snap.y))
+        self._move_to(snap.x, snap.y)
+
+    def ask(self, core: AgentCore, frame: SenseFrame) -> None:
+        """Ask, if it is time (after every hosted agent has shared its state of the tick)."""
+        with self.lock:
+            snap = self.snapshots.get(frame.tick)
+        if snap is None:
+            return
         if self.death_pending:
             self.death_pending = False
             offers, dropped = self._ask("all", snap)
@@ -170,6 +192,12 @@ class KnowledgeExchange:
         """Ask and collect the answers that validate; return them and the dropped count."""
         query = ExchangeQuery(snap.tick, scope, snap.thresholds, snap.expert, snap.x, snap.y)
         payload = query.encode()
+        offers: list[Offer] = []
+        for peer in self.local.members:
+            if peer is not self:
+                answer = peer._answer_query(query, payload, wait=False)
+                if answer is not None:
+                    offers.append(Offer(tuple(answer.thresholds), answer.expert))
         if scope == "all":
             keys = [self.world.exchange_all]
         else:
@@ -177,95 +205,85 @@ class KnowledgeExchange:
             keys = [
                 self.world.exchange_cell(ci + di, cj + dj) for di in (-1, 0, 1) for dj in (-1, 0, 1)
             ]
-        handlers = [
-            self.session.get(
-                key,
-                payload=payload,
-                target=zenoh.QueryTarget.ALL,
-                consolidation=zenoh.ConsolidationMode.NONE,
-                timeout=self.cfg.timeout_s,
-                allowed_destination=zenoh.Locality.REMOTE,
-            )
-            for key in keys
-        ]
-        offers: list[Offer] = []
         dropped = 0
-        for handler in handlers:
-            for reply in handler:
-                if reply.ok is None:
-                    continue  # a timeout or an error reply: that peer is left out
-                try:
-                    answer = decode(ExchangeAnswer, reply.ok.payload.to_bytes())
-                    if answer.tick != snap.tick:
-                        raise MessageError(f"answer for tick {answer.tick}, asked {snap.tick}")
-                except MessageError as exc:
-                    dropped += 1
-                    self.drops.drop("invalid exchange answer", str(reply.ok.key_expr), str(exc))
-                    continue
-                offers.append(Offer((answer.thresholds[0], answer.thresholds[1]), answer.expert))
+        for key, data in self.bus.query(keys, payload, self.cfg.timeout_s, remote_only=True):
+            try:
+                answer = decode(ExchangeAnswer, data)
+                if answer.tick != snap.tick:
+                    raise MessageError(f"answer for tick {answer.tick}, asked {snap.tick}")
+            except MessageError as exc:
+                dropped += 1
+                self.drops.drop("invalid exchange answer", key, str(exc))
+                continue
+            offers.append(Offer((answer.thresholds[0], answer.thresholds[1]), answer.expert))
         return offers, dropped
 
     # ---- answering -----------------------------------------------------------------------
 
-    def _move_to(self, cell: tuple[int, int]) -> None:
-        """Declare the queryable of the cell we stand in; keep the last one for a tick, so
-        that a query routed by where we stood a moment ago still finds us."""
-        if self.cells and self.cells[-1][0] == cell:
-            while len(self.cells) > 1:
-                self.cells.pop(0)[1].undeclare()
-            return
-        key = self.world.exchange_cell(*cell)
-        self.cells.append((cell, self.session.declare_queryable(key, self._on_query_for(key))))
-        while len(self.cells) > 2:
-            self.cells.pop(0)[1].undeclare()
+    def _move_to(self, x: float, y: float) -> None:
+        """Declare the queryables of the cells within CELL_MARGIN of (x, y); the new ones
+        before the old ones go, so that the cell we stand in is never left undeclared."""
+        m = CELL_MARGIN
+        lo, hi = self._cell(x - m, y - m), self._cell(x + m, y + m)
+        wanted = {(i, j) for i in range(lo[0], hi[0] + 1) for j in range(lo[1], hi[1] + 1)}
+        for cell in sorted(wanted - self.cells.keys()):
+            key = self.world.exchange_cell(*cell)
+            self.cells[cell] = self.bus.queryable(key, self._on_query_for(key))
+        for cell in sorted(self.cells.keys() - wanted):
+            self.cells.pop(cell).undeclare()
 
-    def _on_query_for(self, key: str) -> Callable[[zenoh.Query], None]:
-        def on_query(query: zenoh.Query) -> None:
+    def _on_query_for(self, key: str) -> Callable[[bytes], bytes | None]:
+        def on_query(payload: bytes) -> bytes | None:
+            """Runs on a transport thread."""
             try:
-                self._answer(query, key)
-            finally:
-                query.drop()
+                asked = decode(ExchangeQuery, payload)
+            except MessageError as exc:
+                self.drops.drop("invalid exchange query", key, str(exc))
+                return None
+            answer = self._answer_query(asked, payload, wait=True, key=key)
+            return answer.encode() if answer is not None else None
 
         return on_query
 
-    def _answer(self, query: zenoh.Query, key: str) -> None:
-        """Runs on a Zenoh thread. Answers from the state as of the query's tick."""
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        try:
-            asked = decode(ExchangeQuery, payload)
-        except MessageError as exc:
-            self.drops.drop("invalid exchange query", key, str(exc))
-            return
+    def _answer_query(
+        self, asked: ExchangeQuery, payload: bytes, wait: bool, key: str = "local"
+    ) -> ExchangeAnswer | None:
+        """Answer from the state as of the query's tick, or not at all (out of range, a
+        query already answered through another cell, or no state of that tick)."""
         with self.lock:
             latest = max(self.snapshots) if self.snapshots else 0
             if asked.tick > latest + SNAPSHOTS_KEPT or asked.tick < latest - SNAPSHOTS_KEPT:
                 self.drops.drop("exchange query out of time", key, f"tick {asked.tick}")
-                return
+                return None
             if (asked.tick, payload) in self.answered:
-                return  # the same query through a second cell
+                return None  # the same query through a second cell
             self.answered.add((asked.tick, payload))
-            # In lockstep our own frame of that tick is being answered right now.
-            self.lock.wait_for(
-                lambda: self.closed or (self.snapshots and max(self.snapshots) >= asked.tick),
-                timeout=self.cfg.timeout_s,
-            )
+            if wait:
+                # In lockstep our own frame of that tick may be being answered right now.
+                self.lock.wait_for(
+                    lambda: self.closed or (self.snapshots and max(self.snapshots) >= asked.tick),
+                    timeout=self.cfg.timeout_s,
+                )
             if not self.snapshots or self.closed:
-                return
+                return None
             snap = self.snapshots.get(asked.tick) or self.snapshots[max(self.snapshots)]
             if asked.scope == "range":
                 if math.hypot(asked.x - snap.x, asked.y - snap.y) > self.cfg.radius:
-                    return
+                    return None
+                # A peer in range fuses the asker's offer too (not after a death: D = A
+                # changes only the newcomer).
                 self.pending.append(Offer((asked.thresholds[0], asked.thresholds[1]), asked.expert))
-        answer = ExchangeAnswer(asked.tick, snap.thresholds, snap.expert)
-        query.reply(key, answer.encode())
+        return ExchangeAnswer(asked.tick, snap.thresholds, snap.expert)
 
     def undeclare(self) -> None:
         """Stop answering and undeclare everything (a peer waiting on us gives up)."""
         with self.lock:
             self.closed = True
             self.lock.notify_all()
-        for _, queryable in self.cells:
+        for queryable in self.cells.values():
             queryable.undeclare()
-        self.cells = []
+        self.cells = {}
+        if self in self.local.members:
+            self.local.members.remove(self)
         self.all_queryable.undeclare()
         self.events.undeclare()

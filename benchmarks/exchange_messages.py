@@ -16,10 +16,12 @@ import dataclasses
 import json
 import random
 import statistics
+from typing import Any
 
 import zenoh
 
 from agents.exchange import KnowledgeExchange, Snapshot
+from swarm.bus import ZenohBus
 from swarm.config import load_config
 from swarm.drops import DropCounter
 from swarm.keys import WorldKeys
@@ -29,9 +31,9 @@ from swarm.transport import free_port, loopback_endpoint
 class CountingExchange(KnowledgeExchange):
     queries_seen = 0
 
-    def _answer(self, query: zenoh.Query, key: str) -> None:
+    def _answer_query(self, *args: Any, **kwargs: Any) -> Any:
         type(self).queries_seen += 1
-        super()._answer(query, key)
+        return super()._answer_query(*args, **kwargs)
 
 
 def session(mode: str, **endpoints: list[str]) -> zenoh.Session:
@@ -60,7 +62,7 @@ def measure(n: int, seed: int, arena: tuple[float, float]) -> dict[str, float]:
             s = session("client", connect=[ep])
             sessions.append(s)
             ex = CountingExchange(
-                s,
+                ZenohBus(s),
                 keys,
                 keys.robot(f"r{i}"),
                 cfg,
@@ -69,7 +71,7 @@ def measure(n: int, seed: int, arena: tuple[float, float]) -> dict[str, float]:
             )
             x, y = rng.uniform(0.3, arena[0] - 0.3), rng.uniform(0.3, arena[1] - 0.3)
             ex.snapshots[0] = Snapshot(0, (0.5, 0.5), 10.0, x, y)
-            ex._move_to(ex._cell(x, y))
+            ex._move_to(x, y)
             exchanges.append(ex)
         results = {}
         for scope in ("range", "all"):

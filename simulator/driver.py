@@ -7,39 +7,37 @@ Two clocks drive the world:
   watchdog stops it), and when an agent for that robot comes back it is waited for again
   from the next tick on.
 - real time with a factor: ticks are paced by the wall clock and use the latest command.
+
+Sense frames go out per robot (``robot/NAME/sense``) and, for agent hosts that drive
+several robots, as one batch of all robots (``batch/sense``), each only while somebody
+subscribes. A host answers with one command batch. The driver speaks to a
+:class:`~swarm.bus.Bus`: a Zenoh session, or an in-memory one (``--transport inproc``).
 """
 
 from __future__ import annotations
 
 import logging
 import math
-import signal
 import time
 from dataclasses import dataclass
 from typing import Any
 
-import zenoh
-
 from simulator.engine import Engine
+from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
     Clock,
+    CommandBatch,
     MessageError,
+    SenseBatch,
     TaskCommand,
     VelocityCommand,
     WorldState,
     decode,
 )
-from swarm.transport import (
-    Endpoints,
-    Inbound,
-    Inbox,
-    close_session,
-    declare_liveliness_watch,
-    open_session,
-)
+from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
 
 log = logging.getLogger("swarm.sim")
 
@@ -60,42 +58,32 @@ class SimOptions:
 class _RobotFace:
     """The publishers of one robot's driver key space."""
 
-    def __init__(self, session: zenoh.Session, keys: RobotKeys) -> None:
-        block = zenoh.CongestionControl.BLOCK
+    STREAMS = ("odom", "sonar", "fiducials", "power", "task_state")
+
+    def __init__(self, bus: Bus, keys: RobotKeys) -> None:
         self.keys = keys
-        self.sense = session.declare_publisher(keys.sense, congestion_control=block, express=True)
-        self.status = session.declare_publisher(keys.status, congestion_control=block)
-        self.event = session.declare_publisher(keys.event, congestion_control=block)
+        self.sense = bus.publisher(keys.sense, express=True)
+        self.status = bus.publisher(keys.status)
+        self.event = bus.publisher(keys.event)
         # Driver-style streams are encoded only while somebody subscribes to them.
-        self.streams: dict[str, Any] = {}
-        self.matched: dict[str, bool] = {}
-        self._listeners = []
-        for name in ("odom", "sonar", "fiducials", "power", "task_state"):
-            pub = session.declare_publisher(getattr(keys, name), congestion_control=block)
-            self.streams[name] = pub
-            self.matched[name] = False
-            self._listeners.append(pub.declare_matching_listener(self._on_match(name)))
+        self.streams: dict[str, Publisher] = {
+            name: bus.publisher(getattr(keys, name)) for name in self.STREAMS
+        }
 
     def refresh_matching(self) -> None:
-        """Ask Zenoh now whether each stream has a subscriber, instead of waiting for the
-        listener: before the first step, so that an observer misses no early sample."""
-        for name, pub in self.streams.items():
-            self.matched[name] = pub.matching_status.matching
-
-    def _on_match(self, name: str) -> Any:
-        def on_status(status: zenoh.MatchingStatus) -> None:
-            self.matched[name] = status.matching
-
-        return on_status
+        """Ask the transport now whether each stream has a subscriber, instead of waiting
+        for its listener: before the first step, so that an observer misses no early
+        sample, and when an agent comes (its subscription precedes its token)."""
+        self.sense.refresh()
+        for pub in self.streams.values():
+            pub.refresh()
 
     def undeclare(self) -> None:
-        for listener in self._listeners:
-            listener.undeclare()
         for pub in (self.sense, self.status, self.event, *self.streams.values()):
             pub.undeclare()
 
 
-class SimDriver:
+class SimDriver(StopOnSignal):
     """Runs one world on a Zenoh session until its duration is reached or it is stopped."""
 
     def __init__(self, cfg: SwarmConfig, options: SimOptions) -> None:
@@ -110,33 +98,25 @@ class SimDriver:
         self.stop_requested = False
         self.ticks_per_second = round(1.0 / cfg.world.dt)
 
-    # ---- signals --------------------------------------------------------------------------
-
-    def request_stop(self, *_: Any) -> None:
-        self.stop_requested = True
-        self.inbox.wake("stop")
-
-    def install_signal_handlers(self) -> None:
-        signal.signal(signal.SIGTERM, self.request_stop)
-        signal.signal(signal.SIGINT, self.request_stop)
-
     # ---- the process ---------------------------------------------------------------------
 
-    def run(self) -> int:
-        session = open_session(self.options.endpoints)
+    def run(self, bus: Bus | None = None) -> int:
+        """Run on ``bus`` (closed at the end), or on a Zenoh session of the options."""
+        if bus is None:
+            bus = ZenohBus.open(self.options.endpoints, "sim")
         declared: list[Any] = []
         faces: list[_RobotFace] = []
         try:
-            self._declare(session, declared, faces)
+            self._declare(bus, declared, faces)
             self.faces = faces
             self._wait_for_start()
-            self._world_state(session, "running")
+            self._world_state("running")
             if self.options.rtf is None:
                 self._run_lockstep()
             else:
                 self._run_realtime(self.options.rtf)
             self._publish_status()
-            self._world_state(session, "ended")
+            self._world_state("ended")
             log.info(
                 "world %s ended at t=%.1f s (tick %d); drops: %s",
                 self.keys.world,
@@ -146,45 +126,28 @@ class SimDriver:
             )
             return 0
         finally:
-            close_session(session, [*declared, *faces])
+            bus.close([*declared, *faces])
 
-    def _declare(
-        self, session: zenoh.Session, declared: list[Any], faces: list[_RobotFace]
-    ) -> None:
+    def _declare(self, bus: Bus, declared: list[Any], faces: list[_RobotFace]) -> None:
         keys = self.keys
-        self.session = session
-        self.clock_pub = session.declare_publisher(keys.clock)
-        self.clock_matched = False
-
-        def on_clock_match(status: zenoh.MatchingStatus) -> None:
-            self.clock_matched = status.matching
-
-        declared.append(self.clock_pub)
-        declared.append(self.clock_pub.declare_matching_listener(on_clock_match))
-        declared.append(
-            session.declare_publisher(
-                keys.world_state, congestion_control=zenoh.CongestionControl.BLOCK
-            )
-        )
-        self.world_pub = declared[-1]
-        declared.append(session.declare_subscriber(keys.all_commands, self.inbox.callback("cmd")))
+        self.clock_pub = bus.publisher(keys.clock)
+        self.world_pub = bus.publisher(keys.world_state)
+        self.batch_pub = bus.publisher(keys.sense_batch, express=True)
+        declared += [self.clock_pub, self.world_pub, self.batch_pub]
+        declared.append(bus.subscribe(keys.all_commands, self.inbox, "cmd"))
+        declared.append(bus.subscribe(keys.all_cmd_batches, self.inbox, "batch"))
         geometry = self.engine.sonar_geometry().encode()
         for name in self.engine.names:
             rk = keys.robot(name)
-            faces.append(_RobotFace(session, rk))
-            declared.append(
-                session.declare_queryable(rk.sonar_geometry, _answer(rk.sonar_geometry, geometry))
-            )
-        declared.append(declare_liveliness_watch(session, keys.alive_agents, self.inbox, "agent"))
-        declared.append(
-            declare_liveliness_watch(session, keys.alive_observers, self.inbox, "observer")
-        )
-        liveliness = session.liveliness()
-        declared.append(liveliness.declare_token(keys.alive_sim))
+            faces.append(_RobotFace(bus, rk))
+            declared.append(bus.queryable(rk.sonar_geometry, lambda _, g=geometry: g))
+        declared.append(bus.watch_liveliness(keys.alive_agents, self.inbox, "agent"))
+        declared.append(bus.watch_liveliness(keys.alive_observers, self.inbox, "observer"))
+        declared.append(bus.token(keys.alive_sim))
         for name in self.engine.names:
-            declared.append(liveliness.declare_token(keys.alive_robot(name)))
+            declared.append(bus.token(keys.alive_robot(name)))
 
-    def _world_state(self, session: zenoh.Session, state: str) -> None:
+    def _world_state(self, state: str) -> None:
         e = self.engine
         msg = WorldState(
             state,
@@ -204,26 +167,52 @@ class SimDriver:
 
     # ---- inbox handling ------------------------------------------------------------------
 
-    def _handle(self, item: Inbound) -> str | None:
-        """Apply one inbox item; return the robot name if it was a command for this tick."""
+    def _handle(self, item: Inbound) -> tuple[str, ...]:
+        """Apply one inbox item; return the robots it answered this tick for."""
         if item.tag == "cmd":
-            return self._on_command(item)
+            name = self._on_command(item)
+            return (name,) if name is not None else ()
+        if item.tag == "batch":
+            return self._on_batch(item)
         if item.tag == "observer":
             name = item.key.rsplit("/", 1)[-1]
             (self.live_observers.add if item.alive else self.live_observers.discard)(name)
-            return None
+            return ()
         if item.tag == "agent":
             name = self.keys.robot_of(item.key)
             if name is None or name not in self.engine.index:
-                return None
+                return ()
             if item.alive:
                 if name not in self.live_agents:
                     log.info("agent for %s is live", name)
                 self.live_agents.add(name)
+                # Its subscription came before its token: see it before the next tick.
+                self.faces[self.engine.index[name]].sense.refresh()
+                self.batch_pub.refresh()
             else:
                 log.warning("agent for %s is gone; its robot stops by the watchdog", name)
                 self.live_agents.discard(name)
-        return None
+        return ()
+
+    def _on_batch(self, item: Inbound) -> tuple[str, ...]:
+        try:
+            batch = decode(CommandBatch, item.payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", item.key, str(exc))
+            return ()
+        index = self.engine.index
+        answered = []
+        for name, v, w, task in zip(batch.robots, batch.v, batch.w, batch.task):
+            i = index.get(name)
+            if i is None:
+                self.drops.drop("unknown robot", item.key, f"no robot {name!r} in this world")
+                continue
+            if task >= 0:
+                self.engine.set_actuator(i, task == 1)
+            self.engine.command(i, v, w)
+            if batch.tick == self.engine.tick:
+                answered.append(name)
+        return tuple(answered)
 
     def _on_command(self, item: Inbound) -> str | None:
         name = self.keys.robot_of(item.key)
@@ -253,24 +242,30 @@ class SimDriver:
 
     def _publish_tick(self) -> None:
         e = self.engine
-        if self.clock_matched:
+        if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())
         status_due = e.tick % self.ticks_per_second == 0
+        frames = []
         for i, face in enumerate(self.faces):
             if status_due:
                 face.status.put(e.status(i).encode())
-            matched = face.matched
-            if matched["odom"]:
-                face.streams["odom"].put(e.odometry(i).encode())
-            if matched["sonar"]:
-                face.streams["sonar"].put(e.sonar(i).encode())
-            if matched["fiducials"]:
-                face.streams["fiducials"].put(e.fiducials(i).encode())
-            if matched["power"]:
-                face.streams["power"].put(e.power(i).encode())
-            if matched["task_state"]:
-                face.streams["task_state"].put(e.task_state(i).encode())
-            face.sense.put(e.sense(i).encode())
+            streams = face.streams
+            if streams["odom"].matching:
+                streams["odom"].put(e.odometry(i).encode())
+            if streams["sonar"].matching:
+                streams["sonar"].put(e.sonar(i).encode())
+            if streams["fiducials"].matching:
+                streams["fiducials"].put(e.fiducials(i).encode())
+            if streams["power"].matching:
+                streams["power"].put(e.power(i).encode())
+            if streams["task_state"].matching:
+                streams["task_state"].put(e.task_state(i).encode())
+            frame = e.sense(i).encode()
+            frames.append(frame)
+            if face.sense.matching:
+                face.sense.put(frame)
+        if self.batch_pub.matching:
+            self.batch_pub.put(SenseBatch(e.tick, e.time, e.names, tuple(frames)).encode())
 
     def _publish_status(self) -> None:
         for i, face in enumerate(self.faces):
@@ -313,7 +308,8 @@ class SimDriver:
                 last_log = time.monotonic()
         for face in self.faces:
             face.refresh_matching()
-        self.clock_matched = self.clock_pub.matching_status.matching
+        self.clock_pub.refresh()
+        self.batch_pub.refresh()
 
     def _run_lockstep(self) -> None:
         names = self.engine.names
@@ -329,9 +325,7 @@ class SimDriver:
                         "tick %d: waiting %.0f s for %s", self.engine.tick, waited, sorted(awaited)
                     )
                     continue
-                answered = self._handle(item)
-                if answered is not None:
-                    awaited.discard(answered)
+                awaited.difference_update(self._handle(item))
                 awaited &= self.live_agents
             if self.stop_requested:
                 break
@@ -358,13 +352,6 @@ class SimDriver:
             if lag > 10 * period:
                 log.warning("real time lags by %.2f s; resetting the schedule", lag)
                 deadline = time.monotonic()
-
-
-def _answer(key: str, payload: bytes) -> Any:
-    def on_query(query: zenoh.Query) -> None:
-        query.reply(key, payload)
-
-    return on_query
 
 
 def run_simulator(cfg: SwarmConfig, options: SimOptions) -> int:

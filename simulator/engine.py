@@ -12,13 +12,21 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import pymunk
+import pymunk.batch
 
 from simulator.resources import ResourceModel, ResourceStep
 from simulator.robot import clip_command, motor_step
-from simulator.sensors import box_segments, range_bearing, sonar_ranges
+from simulator.sensors import (
+    box_segments,
+    neighbour_pairs,
+    pair_range_bearing,
+    range_bearing,
+    sonar_ranges,
+)
 from simulator.world import Arena
 from swarm.config import RESOURCE_TYPES, WorldConfig
 from swarm.messages import (
@@ -43,6 +51,10 @@ SUBSTEPS = 2
 RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
 WALL_CLEARANCE = 0.35
 CORNER_RADIUS = 0.08  # a spawn point keeps this far from the walls
+_FIELDS = pymunk.batch.BodyFields
+# Up to this many robots every ray is tested against every body at once: cheaper than
+# finding the neighbours first. Both give the same readings.
+DENSE_MAX = 16
 
 
 def _wrap(angle: float) -> float:
@@ -104,6 +116,13 @@ class Engine:
             np.zeros(n, bool),
         )
         self._build_space()
+        m = self.model
+        # Robots farther apart than this cannot see each other by sonar or fiducial.
+        sonar_reach = float(np.hypot(self.sonar_pose[:, 0], self.sonar_pose[:, 1]).max(initial=0))
+        self.sonar_reach = m.sonar_max + sonar_reach + math.hypot(m.length, m.width) / 2
+        self._all_pairs = tuple(np.nonzero(~np.eye(n, dtype=bool)))  # (i, j) sorted, i != j
+        self._wall_owner = np.full(len(self.arena.walls), -1)
+        self._dense_owner = np.concatenate([self._wall_owner, np.repeat(np.arange(n), 4)])
         self.pos = np.zeros((n, 2))
         self.yaw = np.zeros(n)
         for i in range(n):
@@ -155,6 +174,17 @@ class Engine:
             self.bodies.append(body)
             self.controls.append(control)
         self.space = space
+        self._map_bodies()
+
+    def _map_bodies(self) -> None:
+        """Where each robot's body and control body sit in the space's native order, for
+        the batch API (one call for all bodies instead of a Python call per body)."""
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, _FIELDS.BODY_ID, ids)
+        row = {int(b): k for k, b in enumerate(np.frombuffer(ids.int_buf(), dtype=np.int64))}
+        self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
+        self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
+        self._batch = pymunk.batch.Buffer()
 
     def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
         """A random free pose: clear of walls, stations, the task area and other robots."""
@@ -197,12 +227,30 @@ class Engine:
         self.pos[i] = (x, y)
         self.yaw[i] = yaw
 
+    def _space_state(self, fields: pymunk.batch.BodyFields, width: int) -> np.ndarray:
+        buf = self._batch
+        buf.clear()
+        pymunk.batch.get_space_bodies(self.space, fields, buf)
+        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, width).copy()
+
+    def _drive_controls(self) -> None:
+        """Each control body moves at the robot's wheel speeds along the body's heading;
+        every other body keeps its velocity (the batch setter writes all of them)."""
+        state = self._space_state(_FIELDS.ANGLE | _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY, 4)
+        a = state[self._body_rows, 0]
+        v, w = self.motor[:, 0], self.motor[:, 1]
+        rows = self._control_rows
+        state[rows, 1] = v * np.cos(a)
+        state[rows, 2] = v * np.sin(a)
+        state[rows, 3] = w
+        out = pymunk.batch.Buffer()
+        out.set_float_buf(np.ascontiguousarray(state[:, 1:]).tobytes())
+        pymunk.batch.set_space_bodies(self.space, _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY, out)
+
     def _read_poses(self) -> None:
-        for i, body in enumerate(self.bodies):
-            p = body.position
-            self.pos[i, 0] = p.x
-            self.pos[i, 1] = p.y
-            self.yaw[i] = body.angle
+        state = self._space_state(_FIELDS.ANGLE | _FIELDS.POSITION, 3)[self._body_rows]
+        self.yaw[:] = state[:, 0]
+        self.pos[:] = state[:, 1:3]
 
     def place(self, poses: list[tuple[float, float, float]]) -> None:
         """Put robots 0..len(poses)-1 at these (x, y, yaw), at rest: for scenarios and tests."""
@@ -217,6 +265,13 @@ class Engine:
         """A velocity command, taken at the current simulated time."""
         self.target[index] = clip_command(self.model, v, w)
         self.last_command[index] = self.time
+
+    def commands(self, indices: np.ndarray, v: np.ndarray, w: np.ndarray) -> None:
+        """Velocity commands for several robots at once, as :meth:`command` gives each."""
+        m = self.model
+        self.target[indices, 0] = np.clip(v, -m.max_v, m.max_v)
+        self.target[indices, 1] = np.clip(w, -m.max_w, m.max_w)
+        self.last_command[indices] = self.time
 
     def set_actuator(self, index: int, on: bool) -> None:
         self.actuator[index] = bool(on)
@@ -233,12 +288,7 @@ class Engine:
         self._update_traction()
         sub = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
-            for i, body in enumerate(self.bodies):
-                v, w = self.motor[i]
-                a = body.angle
-                control = self.controls[i]
-                control.velocity = (v * math.cos(a), v * math.sin(a))
-                control.angular_velocity = w
+            self._drive_controls()
             self.space.step(sub)
         self._read_poses()
         step = self.resources.step(self.pos, self.actuator, dt)
@@ -291,43 +341,78 @@ class Engine:
     def observe(self) -> dict[str, list]:
         """Every robot's readings for the current state, as plain lists (cached per tick).
 
-        Computed for all robots at once with numpy, then turned into Python lists in one
-        go: building each robot's messages from lists is much cheaper than indexing arrays.
+        Computed for all robots at once with numpy (:meth:`sense_arrays`), then turned into
+        Python lists in one go: building each robot's messages from lists is much cheaper
+        than indexing arrays.
         """
         if self._observation is not None and self._observation[0] == self.tick:
             return self._observation[1]
-        m = self.model
-        n = len(self.names)
-        segs = box_segments(self.pos, self.yaw, m.length, m.width)
-        all_segs = np.concatenate([self.arena.walls, segs]) if n else self.arena.walls
-        owners = np.concatenate([np.full(len(self.arena.walls), -1), np.repeat(np.arange(n), 4)])
-        sonar = sonar_ranges(
-            self.pos,
-            self.yaw,
-            self.sonar_pose,
-            math.radians(m.sonar_cone_deg),
-            RAYS_PER_CONE,
-            all_segs,
-            owners,
-            m.sonar_min,
-            m.sonar_max,
-        )
-        targets = np.concatenate([self.arena.marker_xy, self.pos])
-        rng, bearing = range_bearing(self.pos, self.yaw, targets)
-        yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
+        arrays = self.sense_arrays()
+        seen_rb = arrays["robots_seen"]
+        found = np.column_stack([seen_rb[1], seen_rb[2]]).tolist()
+        bounds = np.searchsorted(seen_rb[0], np.arange(len(self.names) + 1)).tolist()
         obs = {
-            "sonar": sonar.tolist(),
-            "range": rng.tolist(),
-            "bearing": bearing.tolist(),
-            "pose": np.column_stack([self.pos, yaw]).tolist(),
+            "sonar": arrays["sonar"].tolist(),
+            "range": arrays["range"].tolist(),
+            "bearing": arrays["bearing"].tolist(),
+            "robots": [found[bounds[k] : bounds[k + 1]] for k in range(len(self.names))],
+            "pose": arrays["pose"].tolist(),
             "motor": self.motor.tolist(),
             "levels": self.resources.levels.tolist(),
             "refilling": self.last_step.refilling.tolist(),
-            "in_task": self.resources.in_task_area(self.pos).tolist(),
+            "in_task": arrays["in_task"].tolist(),
             "actuator": self.actuator.tolist(),
         }
         self._observation = (self.tick, obs)
         return obs
+
+    def sense_arrays(self) -> dict[str, Any]:
+        """Every robot's sensor readings as numpy arrays, with no per-robot Python: sonar
+        (N, K), marker range and bearing (N, M), the robots each one sees (i, range,
+        bearing, sorted by i then by the robot seen), pose (N, 3) and in_task (N,)."""
+        m = self.model
+        n = len(self.names)
+        segs = box_segments(self.pos, self.yaw, m.length, m.width)
+        walls = self.arena.walls
+        sonar_args = (self.pos, self.yaw, self.sonar_pose, math.radians(m.sonar_cone_deg))
+        if n <= DENSE_MAX:
+            pairs = self._all_pairs
+            pair_rb = pair_range_bearing(self.pos, self.yaw, *pairs)
+            sonar = sonar_ranges(
+                *sonar_args,
+                RAYS_PER_CONE,
+                np.concatenate([walls, segs]),
+                self._dense_owner,
+                m.sonar_min,
+                m.sonar_max,
+            )
+        else:
+            pairs = neighbour_pairs(self.pos, max(self.sonar_reach, m.fiducial_range))
+            pair_rb = pair_range_bearing(self.pos, self.yaw, *pairs)
+            close = pairs
+            if m.fiducial_range > self.sonar_reach:
+                keep = pair_rb[0] <= self.sonar_reach
+                close = (pairs[0][keep], pairs[1][keep])
+            sonar = sonar_ranges(
+                *sonar_args,
+                RAYS_PER_CONE,
+                walls,
+                self._wall_owner,
+                m.sonar_min,
+                m.sonar_max,
+                segs.reshape(n, 4, 2, 2),
+                close,
+            )
+        rng, bearing = range_bearing(self.pos, self.yaw, self.arena.marker_xy)
+        yaw = (self.yaw + math.pi) % (2 * math.pi) - math.pi
+        return {
+            "sonar": sonar,
+            "range": rng,
+            "bearing": bearing,
+            "robots_seen": self._robot_detections(pairs[0], *pair_rb),
+            "pose": np.column_stack([self.pos, yaw]),
+            "in_task": self.resources.in_task_area(self.pos),
+        }
 
     def odometry(self, i: int) -> Odometry:
         obs = self.observe()
@@ -344,14 +429,20 @@ class Engine:
         half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
         found = []
         ranges, bearings = obs["range"][i], obs["bearing"][i]
-        markers = self.arena.markers
-        for k, (r, b) in enumerate(zip(ranges, bearings)):
+        for marker, r, b in zip(self.arena.markers, ranges, bearings):
             if r <= reach and -half_fov <= b <= half_fov:
-                if k < len(markers):
-                    found.append(Fiducial(markers[k].kind, markers[k].id, r, b))
-                elif k - len(markers) != i:
-                    found.append(Fiducial("robot", -1, r, b))
+                found.append(Fiducial(marker.kind, marker.id, r, b))
+        found += [Fiducial("robot", -1, r, b) for r, b in obs["robots"][i]]
         return Fiducials(self.time, tuple(found))
+
+    def _robot_detections(
+        self, i: np.ndarray, rng: np.ndarray, bearing: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(i, range, bearing) of each robot seen by robot i's fiducial finder, in robot
+        order, from the pairs (i, j) sorted by i then j."""
+        half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
+        seen = (rng <= self.model.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
+        return i[seen], rng[seen], bearing[seen]
 
     def power(self, i: int) -> Power:
         obs = self.observe()

@@ -13,7 +13,7 @@ import signal
 import sys
 from datetime import datetime
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -172,7 +172,10 @@ def sim(
 
 @app.command()
 def agent(
-    robot: Annotated[str, typer.Option("--robot", help="The robot this agent drives.")],
+    robot: Annotated[
+        list[str],
+        typer.Option("--robot", help="A robot to drive (repeat to host several agents)."),
+    ],
     mode: Annotated[str, typer.Option(help="random, rl or hybrid.")] = "rl",
     world: WorldOpt = "paper",
     robots: RobotsOpt = None,
@@ -181,23 +184,36 @@ def agent(
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     zenoh_config: ZenohConfigOpt = None,
+    batch: Annotated[
+        bool | None,
+        typer.Option(
+            help="One batched sample per tick for all hosted robots "
+            "(default: when hosting more than one)."
+        ),
+    ] = None,
     log_level: LogLevelOpt = "info",
 ) -> None:
-    """Run one agent: behaviours, Q-learning and (hybrid) the knowledge exchange."""
+    """Run agents: behaviours, Q-learning and (hybrid) the knowledge exchange. Each
+    --robot gets its own agent, with its own state and random streams, in this process."""
     die_with_parent()
-    setup_logging(log_level, f"agent-{robot}")
+    setup_logging(log_level, f"agent-{robot[0]}" if len(robot) == 1 else f"agents-{robot[0]}")
     cfg = get_config(world, robots)
     world_id_ok(world_id)
     from agents.core import MODES
-    from agents.process import AgentOptions, run_agent
+    from agents.host import AgentOptions, run_agents
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     try:
         options = AgentOptions(
-            robot, mode, seed, world_id, endpoints(listen, connect, zenoh_config)
+            tuple(robot),
+            mode,
+            seed,
+            world_id,
+            endpoints(listen, connect, zenoh_config),
+            batch=batch,
         )
-        raise typer.Exit(run_agent(cfg, options))
+        raise typer.Exit(run_agents(cfg, options))
     except (TransportError, ValueError) as exc:
         fail(str(exc))
 
@@ -223,10 +239,20 @@ def run(
     record_to: Annotated[
         Path | None, typer.Option("--record", help="Also record the session into this log.")
     ] = None,
+    transport: Annotated[
+        str,
+        typer.Option(
+            help="zenoh: separate processes over Zenoh; inproc: threads of this process on "
+            "an in-memory bus (the same code and, in lockstep, the same results)."
+        ),
+    ] = "zenoh",
+    agents_per_process: Annotated[
+        int, typer.Option(min=1, help="Agents hosted by each agent process (or thread).")
+    ] = 1,
     log_level: LogLevelOpt = "warning",
 ) -> None:
-    """Start a simulator and one agent process per robot on loopback; write summary.json,
-    metrics.csv and plots to --out."""
+    """Start a simulator and agent processes on loopback; write summary.json, metrics.csv
+    and plots to --out."""
     die_with_parent()
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
@@ -237,7 +263,12 @@ def run(
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     if not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
-    from swarm.run import RunError, RunOptions, SwarmRun
+    from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun
+
+    if transport not in TRANSPORTS:
+        fail(f"unknown transport {transport!r}: {' or '.join(TRANSPORTS)}")
+    if transport == "inproc" and record_to is not None:
+        fail("--record needs --transport zenoh: the recorder is a process of its own")
 
     if out is None:
         out = Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{mode}-s{seed}"
@@ -253,6 +284,9 @@ def run(
         progress=progress,
         plots=plots,
         record=record_to,
+        transport=transport,
+        agents_per_process=agents_per_process,
+        inproc=inproc_parts(cfg, mode, seed, world_id, duration, parse_rtf(rtf)),
     )
     if record_to is not None and record_to.exists():
         fail(f"{record_to} exists; the recorder never overwrites a log")
@@ -268,6 +302,24 @@ def run(
     print_summary(summary, out)
     if not summary["completed"]:
         raise typer.Exit(1 if not swarm_run.stop_requested else 130)
+
+
+def inproc_parts(
+    cfg: SwarmConfig, mode: str, seed: int, world_id: str, duration: float, rtf: float | None
+) -> Any:
+    """How ``swarm run --transport inproc`` makes its simulator and agent hosts."""
+    from agents.host import AgentHost, AgentOptions
+    from simulator.driver import SimDriver, SimOptions
+    from swarm.run import InprocParts
+
+    def sim(observers: tuple[str, ...]) -> SimDriver:
+        options = SimOptions(world_id, seed, duration, rtf, observers=observers)
+        return SimDriver(cfg, options)
+
+    def host(robots: tuple[str, ...]) -> AgentHost:
+        return AgentHost(cfg, AgentOptions(robots, mode, seed, world_id))
+
+    return InprocParts(sim, host)
 
 
 def print_summary(summary: dict, out: Path) -> None:
@@ -305,7 +357,15 @@ def record(
         str | None, typer.Option(help="World (name or TOML) to note in the header, if known.")
     ] = None,
     seed: Annotated[int | None, typer.Option(help="Seed to note in the header, if known.")] = None,
+    robots: RobotsOpt = None,
     stop_at_end: Annotated[bool, typer.Option(help="Stop when the world says it ended.")] = True,
+    wait_for_agents: Annotated[
+        bool,
+        typer.Option(
+            help="With --world: declare the observer token only once every robot's agent is "
+            "seen, so that no agent sample is missed."
+        ),
+    ] = False,
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     zenoh_config: ZenohConfigOpt = None,
@@ -320,14 +380,20 @@ def record(
     from swarm.recording.recorder import RecordOptions, run_recorder
 
     header: dict = {"seed": seed}
+    agents: tuple[str, ...] = ()
     if world is not None:
-        header["config"] = config_to_dict(get_config(world, None))
+        cfg = get_config(world, robots)
+        header["config"] = config_to_dict(cfg)
+        agents = cfg.world.names() if wait_for_agents else ()
+    elif wait_for_agents:
+        fail("--wait-for-agents needs --world: the recorder must know the robots")
     options = RecordOptions(
         world_id=world_id,
         out=out,
         endpoints=endpoints(listen, connect, zenoh_config),
         header=header,
         stop_at_end=stop_at_end,
+        agents=agents,
     )
     try:
         raise typer.Exit(run_recorder(options))
@@ -444,6 +510,10 @@ def experiment(
     jobs: Annotated[
         int | None, typer.Option(help="Trials at once (default: the number of cores).")
     ] = None,
+    transport: Annotated[
+        str,
+        typer.Option(help="Each trial over zenoh (separate processes) or inproc (one process)."),
+    ] = "zenoh",
     log_level: LogLevelOpt = "warning",
 ) -> None:
     """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
@@ -453,7 +523,7 @@ def experiment(
     from swarm.experiment.protocol import preset
 
     try:
-        protocol = preset(name, trials, duration, modes, robots, world, seed)
+        protocol = preset(name, trials, duration, modes, robots, world, seed, transport)
     except ValueError as exc:
         fail(str(exc))
     workers = jobs if jobs is not None else max(1, os.cpu_count() or 1)
@@ -524,6 +594,23 @@ def launch(
         raise typer.Exit(run_launch(manifest, host, logs))
     except ConfigError as exc:
         fail(str(exc))
+
+
+@app.command()
+def bench(
+    repeats: Annotated[int, typer.Option(min=1, help="Runs of each figure (min/median/max).")] = 3,
+    quick: Annotated[
+        bool, typer.Option(help="One repeat, shorter runs, up to 30 robots: a smoke test.")
+    ] = False,
+) -> None:
+    """Measure the speed of every layout in one run and print it against the targets."""
+    setup_logging("warning", "bench")
+    from swarm.bench.main import BenchPlan, print_targets, run_bench
+
+    plan = BenchPlan(repeats=repeats)
+    if quick:
+        plan = BenchPlan(1, 500, 500, (3, 30), 3, (3, 30, 300))
+    print_targets(run_bench(plan))
 
 
 @app.command()

@@ -63,6 +63,18 @@ KEYS: tuple[KeyDoc, ...] = (
     KeyDoc("swarm/{w}/robot/{robot}/cmd/vel", "agent -> sim", "VelocityCommand", "every step"),
     KeyDoc("swarm/{w}/robot/{robot}/cmd/task", "agent -> sim", "TaskCommand", "on change"),
     KeyDoc(
+        "swarm/{w}/batch/sense",
+        "sim -> agent host",
+        "SenseBatch",
+        "every step, when subscribed",
+    ),
+    KeyDoc(
+        "swarm/{w}/batch/cmd/{host}",
+        "agent host -> sim",
+        "CommandBatch",
+        "every step",
+    ),
+    KeyDoc(
         "swarm/{w}/agent/{robot}/telemetry",
         "agent -> any",
         "Telemetry",
@@ -144,6 +156,18 @@ class WorldKeys:
     @property
     def all_commands(self) -> str:
         return f"{self.prefix}/robot/*/cmd/*"
+
+    @property
+    def sense_batch(self) -> str:
+        return f"{self.prefix}/batch/sense"
+
+    def cmd_batch(self, host: str) -> str:
+        """A host's command batch; ``host`` names the host, not a robot of it."""
+        return f"{self.prefix}/batch/cmd/{check_name('host name', host)}"
+
+    @property
+    def all_cmd_batches(self) -> str:
+        return f"{self.prefix}/batch/cmd/*"
 
     @property
     def all_status(self) -> str:

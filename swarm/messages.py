@@ -60,6 +60,17 @@ def _str(value: Any, path: str) -> str:
     return value
 
 
+MAX_BLOB = 1 << 16  # bytes of one nested encoded message (a batch's frames)
+
+
+def _bytes(value: Any, path: str) -> bytes:
+    if type(value) is not bytes:
+        raise MessageError(f"{path}: expected bytes, got {type(value).__name__}")
+    if len(value) > MAX_BLOB:
+        raise MessageError(f"{path}: more than {MAX_BLOB} bytes")
+    return value
+
+
 def _map(value: Any, path: str) -> dict[str, Any]:
     if type(value) is not dict:
         raise MessageError(f"{path}: expected a map, got {type(value).__name__}")
@@ -79,6 +90,8 @@ def _parser(kind: Any) -> Any:
         return _bool
     if kind is str:
         return _str
+    if kind is bytes:
+        return _bytes
     if kind is dict or get_origin(kind) is dict:
         return _map
     if isinstance(kind, type) and issubclass(kind, Message):
@@ -126,6 +139,7 @@ def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
         "_int": _int,
         "_bool": _bool,
         "_str": _str,
+        "_bytes": _bytes,
         "_floats": _floats,
         "_messages": _messages,
     }
@@ -196,6 +210,7 @@ class Message:
     """Base of every message: a frozen dataclass with a KIND and typed fields."""
 
     KIND: ClassVar[str] = ""
+    MAX_BIN: ClassVar[int] = 0  # bin values are refused unless a kind carries blobs
     _fields: ClassVar[tuple[tuple[str, Any, Any], ...]]
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -273,7 +288,7 @@ MESSAGE_TYPES: dict[str, type[Message]] = {}
 def decode(cls: type[M], data: bytes | bytearray | memoryview) -> M:
     """Decode and validate a payload of kind ``cls``; raise MessageError otherwise."""
     try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0)
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=cls.MAX_BIN)
     except Exception as exc:  # msgpack raises several unrelated types
         raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
     if type(obj) is not dict:
@@ -289,7 +304,7 @@ def decode(cls: type[M], data: bytes | bytearray | memoryview) -> M:
 def decode_any(data: bytes) -> Message:
     """Decode a payload of whatever registered kind it says it is."""
     try:
-        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=0)
+        obj = msgpack.unpackb(data, raw=False, strict_map_key=True, max_bin_len=MAX_BLOB)
     except Exception as exc:
         raise MessageError(f"not msgpack: {type(exc).__name__}: {exc}") from None
     kind = obj.get("_t") if type(obj) is dict else None
@@ -469,6 +484,45 @@ class SenseFrame(Message):
     task: TaskState
     lifetime: float
     deaths: int
+
+
+@message
+class SenseBatch(Message):
+    """Every robot's sense frame of one tick in one sample, for agent hosts that drive
+    several robots. Each frame is an encoded :class:`SenseFrame`, so that a host decodes
+    only the frames of its own robots."""
+
+    KIND = "sense_batch"
+    MAX_BIN = MAX_BLOB
+    tick: int
+    time: float
+    robots: tuple[str, ...]
+    frames: tuple[bytes, ...]
+
+    def check(self) -> None:
+        _require(len(self.robots) == len(self.frames), "sense_batch: robots and frames differ")
+
+
+@message
+class CommandBatch(Message):
+    """A host's answer to a sense batch: one velocity command per robot it drives, and
+    the task actuator (-1: unchanged, 0: off, 1: on). One sample, so that a command and
+    an actuator change cannot overtake each other."""
+
+    KIND = "cmd_batch"
+    tick: int  # the sense tick this answers; -1 outside lockstep
+    robots: tuple[str, ...]
+    v: tuple[float, ...]  # m/s
+    w: tuple[float, ...]  # rad/s
+    task: tuple[int, ...]
+
+    def check(self) -> None:
+        n = len(self.robots)
+        _require(
+            len(self.v) == n and len(self.w) == n and len(self.task) == n,
+            "cmd_batch: robots, v, w and task differ in length",
+        )
+        _require(all(t in (-1, 0, 1) for t in self.task), "cmd_batch: task is -1, 0 or 1")
 
 
 @message

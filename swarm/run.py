@@ -1,25 +1,32 @@
-"""``swarm run``: a simulator process and one agent process per robot on loopback, watched
-by a monitor in this process that shows progress and writes the run's data and pictures.
+"""``swarm run``: a simulator process and agent processes on loopback, watched by a
+monitor in this process that shows progress and writes the run's data and pictures.
 
-The children are separate OS processes that meet only over Zenoh; this module starts
-them as ``python -m swarm sim|agent`` and never imports either side. Each child runs in
-its own session (a terminal's Ctrl-C reaches only this process, which then stops the
-world in order) and dies with this process if this process is killed.
+Over Zenoh (the default) the parts are separate OS processes that meet only over Zenoh;
+this module starts them as ``python -m swarm sim|agent`` and never imports either side.
+Each agent process hosts ``agents_per_process`` agents. Each child runs in its own
+session (a terminal's Ctrl-C reaches only this process, which then stops the world in
+order) and dies with this process if this process is killed.
+
+In process (``--transport inproc``) the same simulator and agent code runs in threads of
+this process on an in-memory bus (:mod:`swarm.inproc`); the CLI, which alone knows both
+sides, hands in how to make them (:class:`InprocParts`).
 """
 
 from __future__ import annotations
 
 import logging
-import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from swarm import __version__
-from swarm.children import Child, log_tail, start_child, stop_children
+from swarm.bus import Bus, ZenohBus
+from swarm.children import Part, ThreadChild, log_tail, start_child, stop_children
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
+from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
 from swarm.messages import (
     ExchangeEvent,
@@ -32,15 +39,7 @@ from swarm.messages import (
 )
 from swarm.metrics import Metrics, write_exchanges_csv, write_metrics_csv, write_summary
 from swarm.progress import RunProgress
-from swarm.transport import (
-    Endpoints,
-    Inbox,
-    close_session,
-    declare_liveliness_watch,
-    free_port,
-    loopback_endpoint,
-    open_session,
-)
+from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint
 
 log = logging.getLogger("swarm.run")
 
@@ -59,6 +58,24 @@ class StartInterrupted(RunError):
     """A stop came before the world started: there is nothing to write but the summary."""
 
 
+class Runnable(Protocol):
+    def run(self, bus: Bus | None = None) -> int: ...
+
+    def request_stop(self, *_: Any) -> None: ...
+
+
+@dataclass(frozen=True)
+class InprocParts:
+    """How to make the parts of an in-process run: a simulator that waits for the given
+    observers, and an agent host for the given robots."""
+
+    sim: Callable[[tuple[str, ...]], Runnable]
+    host: Callable[[tuple[str, ...]], Runnable]
+
+
+TRANSPORTS = ("zenoh", "inproc")
+
+
 @dataclass
 class RunOptions:
     robots: int = 3
@@ -72,6 +89,9 @@ class RunOptions:
     progress: bool = True
     plots: bool = True
     record: Path | None = None  # also run a recorder into this log
+    transport: str = "zenoh"
+    agents_per_process: int = 1
+    inproc: InprocParts | None = None  # for transport "inproc"
 
 
 class SwarmRun:
@@ -83,7 +103,7 @@ class SwarmRun:
         self.metrics = Metrics(self.names, cfg.world.dt)
         self.inbox = Inbox()
         self.drops = DropCounter(log)
-        self.children: list[Child] = []
+        self.children: list[Part] = []
         self.stop_requested = False
         self.ended = False
         self.started_wall: float | None = None
@@ -98,7 +118,7 @@ class SwarmRun:
         if self.stop_requested:  # a second Ctrl-C: no more patience
             for child in self.children:
                 if child.alive():
-                    child.process.kill()
+                    child.kill()
         self.stop_requested = True
         self.inbox.wake("stop")
 
@@ -117,7 +137,15 @@ class SwarmRun:
             o.world_id,
         ]
 
-    def _start_sim(self, endpoint: str) -> Child:
+    def groups(self) -> list[tuple[str, ...]]:
+        """The robots of each agent process (or host thread)."""
+        k = max(1, self.options.agents_per_process)
+        return [tuple(self.names[i : i + k]) for i in range(0, len(self.names), k)]
+
+    def _observers(self) -> tuple[str, ...]:
+        return (OBSERVER,) + ((RECORDER,) if self.options.record is not None else ())
+
+    def _start_sim(self, endpoint: str) -> Part:
         o = self.options
         args = [
             "sim",
@@ -126,15 +154,13 @@ class SwarmRun:
             str(o.duration),
             "--listen",
             endpoint,
-            "--observer",
-            OBSERVER,
         ]
-        if o.record is not None:
-            args += ["--observer", RECORDER]
+        for name in self._observers():
+            args += ["--observer", name]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
         return start_child("sim", args, o.out / "logs")
 
-    def _start_recorder(self, endpoint: str) -> Child:
+    def _start_recorder(self, endpoint: str) -> Part:
         o = self.options
         assert o.record is not None
         args = [
@@ -147,39 +173,77 @@ class SwarmRun:
             o.world,
             "--seed",
             str(o.seed),
+            "--robots",
+            str(o.robots),
+            "--wait-for-agents",
             "--connect",
             endpoint,
         ]
         return start_child("recorder", args, o.out / "logs")
 
-    def _start_agent(self, name: str, endpoint: str) -> Child:
+    def _start_agents(self, robots: tuple[str, ...], endpoint: str) -> Part:
         o = self.options
-        args = [
-            "agent",
-            "--robot",
-            name,
+        name = robots[0] if len(robots) == 1 else f"agents-{robots[0]}"
+        args = ["agent"]
+        for robot in robots:
+            args += ["--robot", robot]
+        args += [
             "--mode",
             o.mode,
             *self._common_args(),
             "--connect",
             endpoint,
         ]
-        return start_child(name, args, o.out / "logs")
+        return start_child(name, args, o.out / "logs", robots)
+
+    def _start_thread(self, name: str, part: Runnable, bus: Bus, robots: tuple[str, ...]) -> Part:
+        return ThreadChild(
+            name, lambda: part.run(bus), part.request_stop, self.options.out / "logs", robots
+        )
+
+    def _inproc_logging(self) -> None:
+        """The parts' logs go to logs/inproc.log, as each process's go to its own file."""
+        path = self.options.out / "logs" / "inproc.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(path, mode="w")
+        handler.setFormatter(
+            logging.Formatter("%(asctime)s %(threadName)s %(levelname)s %(message)s")
+        )
+        for name in ("swarm.sim", "swarm.agent", "swarm.exchange"):
+            part_log = logging.getLogger(name)
+            part_log.handlers = [handler]
+            part_log.setLevel(logging.INFO)
+            part_log.propagate = False
 
     # ---- the run --------------------------------------------------------------------------
 
     def run(self) -> dict[str, Any]:
         o = self.options
+        if o.transport not in TRANSPORTS:
+            raise RunError(f"unknown transport {o.transport!r}: {' or '.join(TRANSPORTS)}")
+        inproc = o.inproc if o.transport == "inproc" else None
+        if o.transport == "inproc" and inproc is None:
+            raise RunError("the in-process transport needs the parts to run")
+        if inproc is not None and o.record is not None:
+            raise RunError("the recorder is a process of its own: record over Zenoh")
         o.out.mkdir(parents=True, exist_ok=True)
-        endpoint = loopback_endpoint(free_port())
         wall0 = time.monotonic()
         declared: list[Any] = []
         progress = None
-        session = None
+        bus: Bus | None = None
         try:
-            sim = self._start_sim(endpoint)
+            if inproc is not None:
+                self._inproc_logging()
+                network = InprocNetwork()
+                sim = self._start_thread(
+                    "sim", inproc.sim(self._observers()), network.open("sim"), ()
+                )
+                bus = network.open("monitor")
+            else:
+                endpoint = loopback_endpoint(free_port())
+                sim = self._start_sim(endpoint)
+                bus = ZenohBus.open(Endpoints(connect=(endpoint,)), "monitor")
             self.children.append(sim)
-            session = open_session(Endpoints(connect=(endpoint,)))
             k = self.keys
             for key, tag in (
                 (k.all_exchange_events, "exchange"),
@@ -188,15 +252,23 @@ class SwarmRun:
                 (k.all_telemetry, "telemetry"),
                 (k.world_state, "world"),
             ):
-                declared.append(session.declare_subscriber(key, self.inbox.callback(tag)))
-            declared.append(declare_liveliness_watch(session, k.alive_sim, self.inbox, "sim"))
-            declared.append(declare_liveliness_watch(session, k.alive_agents, self.inbox, "agent"))
+                declared.append(bus.subscribe(key, self.inbox, tag))
+            declared.append(bus.watch_liveliness(k.alive_sim, self.inbox, "sim"))
+            declared.append(bus.watch_liveliness(k.alive_agents, self.inbox, "agent"))
             try:
                 self._wait(lambda: self.sim_live, "the simulator to start", [sim])
-                if o.record is not None:
-                    self.children.append(self._start_recorder(endpoint))
-                for name in self.names:
-                    self.children.append(self._start_agent(name, endpoint))
+                if inproc is not None:
+                    for robots in self.groups():
+                        host = inproc.host(robots)
+                        name = robots[0] if len(robots) == 1 else f"agents-{robots[0]}"
+                        self.children.append(
+                            self._start_thread(name, host, network.open(name), robots)
+                        )
+                else:
+                    if o.record is not None:
+                        self.children.append(self._start_recorder(endpoint))
+                    for robots in self.groups():
+                        self.children.append(self._start_agents(robots, endpoint))
                 self._wait(
                     lambda: self.live_agents >= set(self.names),
                     "every agent to start",
@@ -206,7 +278,7 @@ class SwarmRun:
                 log.warning("%s", exc)
             else:
                 # Every agent is linked to us: now the simulator may start stepping.
-                declared.append(session.liveliness().declare_token(k.alive_observer(OBSERVER)))
+                declared.append(bus.token(k.alive_observer(OBSERVER)))
                 progress = RunProgress(o.duration) if o.progress else None
                 self._follow(sim, progress)
         finally:
@@ -217,11 +289,12 @@ class SwarmRun:
             recorders = [c for c in self.children if c.name == "recorder"]
             stop_children([c for c in self.children if c.name != "recorder"])
             stop_children(recorders, wait_first_s=END_TIMEOUT_S)
-            close_session(session, declared)
+            if bus is not None:
+                bus.close(declared)
         wall_total = time.monotonic() - wall0
         return self._finish(wall_total)
 
-    def _wait(self, ready: Any, what: str, watch: list[Child]) -> None:
+    def _wait(self, ready: Any, what: str, watch: list[Part]) -> None:
         deadline = time.monotonic() + START_TIMEOUT_S
         while not ready():
             if self.stop_requested:
@@ -229,7 +302,7 @@ class SwarmRun:
             for child in watch:
                 if not child.alive():
                     raise RunError(
-                        f"{child.name} exited with code {child.process.returncode} while "
+                        f"{child.name} exited with code {child.returncode} while "
                         f"waiting for {what}; see {child.log_path}\n{log_tail(child.log_path)}"
                     )
             if time.monotonic() > deadline:
@@ -238,7 +311,7 @@ class SwarmRun:
             if item is not None:
                 self._handle(item)
 
-    def _follow(self, sim: Child, progress: RunProgress | None) -> None:
+    def _follow(self, sim: Part, progress: RunProgress | None) -> None:
         """Take samples until the world ends; on a signal, ask the simulator to end it."""
         term_sent_at: float | None = None
         next_report = REPORT_EVERY_S
@@ -246,7 +319,7 @@ class SwarmRun:
             if self.stop_requested and term_sent_at is None:
                 log.warning("stopping: asking the simulator to end the world")
                 if sim.alive():
-                    sim.process.send_signal(signal.SIGTERM)
+                    sim.terminate()
                 term_sent_at = time.monotonic()
             if term_sent_at is not None and time.monotonic() - term_sent_at > END_TIMEOUT_S:
                 log.error("the world did not end in %.0f s after the stop", END_TIMEOUT_S)
@@ -255,7 +328,7 @@ class SwarmRun:
                 self._drain_for(0.5)
                 if not self.ended:
                     raise RunError(
-                        f"the simulator exited with code {sim.process.returncode}; "
+                        f"the simulator exited with code {sim.returncode}; "
                         f"see {sim.log_path}\n{log_tail(sim.log_path)}"
                     )
                 break
@@ -277,9 +350,7 @@ class SwarmRun:
         deadline = time.monotonic() + END_TIMEOUT_S
         while time.monotonic() < deadline:
             expected = {
-                c.name
-                for c in self.children
-                if c.name in self.metrics.robots and (c.alive() or c.process.returncode == 0)
+                robot for c in self.children if c.alive() or c.returncode == 0 for robot in c.robots
             }
             if end_time is not None and self.metrics.complete(end_time, expected):
                 return
@@ -355,6 +426,8 @@ class SwarmRun:
             "seed": o.seed,
             "mode": o.mode,
             "clock": "lockstep" if o.rtf is None else f"realtime x{o.rtf}",
+            "transport": o.transport,
+            "agents_per_process": o.agents_per_process,
             "world": o.world,
             "robots": robots,
             "totals": {

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import queue
+import signal
 import socket
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -148,6 +149,9 @@ class Inbox:
 
         return on_sample
 
+    def put(self, item: Inbound) -> None:
+        self._queue.put(item)
+
     def wake(self, tag: str = "wake") -> None:
         self._queue.put(Inbound(tag, "", b"", True))
 
@@ -165,6 +169,22 @@ class Inbox:
             return self._queue.get(timeout=timeout)
         except queue.Empty:
             return None
+
+
+class StopOnSignal:
+    """Base of a part whose loop waits on ``self.inbox``: SIGTERM, SIGINT or
+    :meth:`request_stop` set ``stop_requested`` and wake the loop."""
+
+    inbox: Inbox
+    stop_requested: bool = False
+
+    def request_stop(self, *_: Any) -> None:
+        self.stop_requested = True
+        self.inbox.wake("stop")
+
+    def install_signal_handlers(self) -> None:
+        signal.signal(signal.SIGTERM, self.request_stop)
+        signal.signal(signal.SIGINT, self.request_stop)
 
 
 def declare_liveliness_watch(session: zenoh.Session, pattern: str, inbox: Inbox, tag: str) -> Any:

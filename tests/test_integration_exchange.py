@@ -193,8 +193,10 @@ def test_a_hostile_peer_changes_nothing_and_is_counted_and_the_wire_is_anonymous
         obs.wait_for(lambda: obs.agents == {"r0"}, "the agent")
         obs.declare_observer_token()
         obs.wait_for(lambda: obs.sim_time("r0") >= 5.0, "5 simulated seconds")
-        # Ask the agent ourselves, as a peer would, and look at its answer.
-        query = ExchangeQuery(0, "all", (0.5, 0.5), 1.0, 1.0, 1.0)
+        # Ask the agent ourselves, as a peer would, and look at its answer: of a tick it
+        # still keeps (the world has moved on a little since this status sample).
+        tick = round(obs.sim_time("r0") / 0.1)
+        query = ExchangeQuery(tick, "all", (0.5, 0.5), 1.0, 1.0, 1.0)
         answers = [
             r.ok
             for r in obs.session.get(
@@ -231,9 +233,10 @@ def test_a_hostile_peer_changes_nothing_and_is_counted_and_the_wire_is_anonymous
 
 
 def test_the_agent_code_never_reads_who_answered():
-    source = (ROOT / "agents" / "exchange.py").read_text()
-    for word in ("zid", "source_info", "replier_id", "source_id", "peer_id"):
-        assert word not in source
+    for path in ("agents/exchange.py", "agents/host.py", "swarm/bus.py", "swarm/inproc.py"):
+        source = (ROOT / path).read_text()
+        for word in ("zid", "source_info", "replier_id", "source_id", "peer_id"):
+            assert word not in source, (path, word)
 
 
 def test_an_agent_joining_mid_run_takes_part(procs, tmp_path):

@@ -185,3 +185,25 @@ def test_a_damaged_log_is_reported_and_the_rest_exported(session, tmp_path):
     )
     assert done.returncode == 0
     assert "corrupted frame" in done.stderr and "garbage at the end" in done.stderr
+
+
+def test_a_hosted_run_exports_its_command_batches_as_each_robots_cmd_vel(tmp_path):
+    log = tmp_path / "hosted.zlog"
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "run", "--duration", "20", "--out", str(tmp_path / "r")]
+        + ["--no-progress", "--no-plots", "--record", str(log), "--agents-per-process", "3"],
+        capture_output=True,
+        text=True,
+        timeout=240,
+    )
+    assert done.returncode == 0, done.stderr
+    batches = [s for s in LogReader.open(log).samples() if "/batch/cmd/" in s.key]
+    assert len(batches) == 200  # one per tick, for all three robots
+    export_log(log, tmp_path / "bag", "rosbag2", "mcap")
+    counts, _ = read_bag(tmp_path / "bag")
+    for r in ("r0", "r1", "r2"):
+        assert counts[f"/{r}/cmd_vel"] == 200
+    task_changes = sum(
+        1 for s in batches for t in m.decode(m.CommandBatch, s.payload).task if t >= 0
+    )
+    assert sum(counts[f"/{r}/cmd_task"] for r in ("r0", "r1", "r2")) == task_changes > 0

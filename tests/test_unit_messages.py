@@ -18,6 +18,7 @@ from swarm.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
     Clock,
+    CommandBatch,
     ExchangeAnswer,
     ExchangeEvent,
     ExchangeQuery,
@@ -28,6 +29,7 @@ from swarm.messages import (
     Power,
     RobotEvent,
     RobotStatus,
+    SenseBatch,
     SenseFrame,
     SonarGeometry,
     SonarPose,
@@ -66,6 +68,10 @@ SAMPLES = {
     "robot_status": RobotStatus(1.5, True, 10.0, 2.0, 1, 5.0, 1.0, 2.0, 0.1, (0.5, 0.6), True),
     "robot_event": RobotEvent(1.5, "death", 1, 10.0, 2.0, 1.0, 2.0),
     "sense": SenseFrame(15, 1.5, ODOM, SONAR, FIDS, POWER, TASK, 1.5, 0),
+    "sense_batch": SenseBatch(
+        15, 1.5, ("r0",), (SenseFrame(15, 1.5, ODOM, SONAR, FIDS, POWER, TASK, 1.5, 0).encode(),)
+    ),
+    "cmd_batch": CommandBatch(15, ("r0", "r1"), (0.5, 0.0), (-0.2, 0.1), (-1, 1)),
     "cmd_vel": VelocityCommand(15, 0.5, -0.2),
     "cmd_task": TaskCommand(15, True),
     "telemetry": Telemetry(
@@ -661,3 +667,21 @@ def test_reject_exchange_query_of_unknown_scope():
     obj = unpack(SAMPLES["exchange_query"])
     obj["scope"] = "everyone"
     rejects(ExchangeQuery, obj, "scope")
+
+
+def test_batches_refuse_arrays_of_different_lengths_and_bad_actuators():
+    with pytest.raises(MessageError, match="differ"):
+        decode(CommandBatch, CommandBatch(1, ("r0", "r1"), (0.1,), (0.0, 0.0), (-1, -1)).encode())
+    with pytest.raises(MessageError, match="task is -1, 0 or 1"):
+        decode(CommandBatch, CommandBatch(1, ("r0",), (0.1,), (0.0,), (7,)).encode())
+    with pytest.raises(MessageError, match="robots and frames differ"):
+        decode(SenseBatch, SenseBatch(1, 0.1, ("r0", "r1"), (b"x",)).encode())
+
+
+def test_only_a_batch_may_carry_bytes_and_not_too_many():
+    frame = SAMPLES["sense"].encode()
+    assert decode(SenseBatch, SenseBatch(1, 0.1, ("r0",), (frame,)).encode()).frames == (frame,)
+    with pytest.raises(MessageError):
+        decode(SenseBatch, SenseBatch(1, 0.1, ("r0",), (b"x" * (1 << 17),)).encode())
+    with pytest.raises(MessageError, match="max_bin_len"):
+        decode(Clock, pack({"_v": SCHEMA_VERSION, "_t": "clock", "tick": b"1", "time": 0.0}))

@@ -321,3 +321,29 @@ def test_engine_fiducials_exclude_self():
     assert [d for d in fid.detections if d.kind == "robot"] == []
     assert len(fid.detections) == 4
     assert fid.time == engine.time
+
+
+def test_culled_sensing_reads_exactly_what_testing_every_pair_reads(monkeypatch):
+    """Many robots packed close together: the neighbour search and the ray cut must not
+    change a single reading."""
+    import simulator.engine as engine_module
+
+    world = dataclasses.replace(PAPER, robots=40, width=12.0, height=9.0, spawn_margin=0.5)
+    culled = Engine(world, 5)
+    for _ in range(30):
+        culled.commands(np.arange(40), np.full(40, 0.4), np.linspace(-1, 1, 40))
+        culled.step()
+    monkeypatch.setattr(engine_module, "DENSE_MAX", 10_000)
+    dense = Engine(world, 5)
+    dense.place([(float(x), float(y), float(a)) for (x, y), a in zip(culled.pos, culled.yaw)])
+    culled.place([(float(x), float(y), float(a)) for (x, y), a in zip(culled.pos, culled.yaw)])
+    monkeypatch.setattr(engine_module, "DENSE_MAX", 0)
+    a = culled.sense_arrays()
+    monkeypatch.setattr(engine_module, "DENSE_MAX", 10_000)
+    b = dense.sense_arrays()
+    assert (a["sonar"] < PAPER.robot.sonar_max).sum() > 100  # robots do see each other
+    assert len(a["robots_seen"][0]) > 40 * 5
+    for key in ("sonar", "range", "bearing", "pose", "in_task"):
+        assert np.array_equal(a[key], b[key]), key
+    for x, y in zip(a["robots_seen"], b["robots_seen"]):
+        assert np.array_equal(x, y)

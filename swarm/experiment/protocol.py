@@ -31,6 +31,7 @@ class Protocol:
     robots: int = 3
     world: str = "paper"
     seed: int = 1
+    transport: str = "zenoh"  # how each trial's swarm run wires its parts
 
     def trial_seed(self, index: int) -> int:
         """Trial i of every mode gets the same seed, so the same consumption rates, initial
@@ -54,6 +55,7 @@ def preset(
     robots: int = 3,
     world: str = "paper",
     seed: int = 1,
+    transport: str = "zenoh",
 ) -> Protocol:
     if name == "paper":
         per_mode, default_duration = dict(PAPER_TRIALS), 7200.0
@@ -73,4 +75,6 @@ def preset(
     d = default_duration if duration is None else duration
     if not d > 0:
         raise ValueError("--duration must be positive")
-    return Protocol(name, per_mode, d, robots, world, seed)
+    if transport not in ("zenoh", "inproc"):
+        raise ValueError(f"unknown transport {transport!r}: zenoh or inproc")
+    return Protocol(name, per_mode, d, robots, world, seed, transport)

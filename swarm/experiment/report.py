@@ -47,6 +47,14 @@ def build_report(protocol: Protocol, out: Path, failed: list[str], wall_s: float
         f"- {protocol.robots} robots, world `{protocol.world}`, {protocol.duration:.0f} simulated "
         f"s per trial, experiment seed {protocol.seed} (trial i of every mode uses seed "
         f"{protocol.seed}*1000+i: the same world draw in every mode).",
+        f"- Every trial a `swarm run` over the `{protocol.transport}` transport"
+        + (
+            " (simulator and agents as threads of one process on the in-memory bus: the same "
+            "code and, in lockstep, the same results as over Zenoh, which "
+            "`tests/test_integration_transports.py` checks)."
+            if protocol.transport == "inproc"
+            else " (simulator and agents as separate processes over Zenoh)."
+        ),
         "- Trials completed per mode: "
         + ", ".join(f"{m} {len(summaries[m])}/{n}" for m, n in protocol.trials.items())
         + ".",

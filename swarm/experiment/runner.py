@@ -85,6 +85,8 @@ def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
         str(out),
         "--no-progress",
         "--no-plots",
+        "--transport",
+        protocol.transport,
     ]
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,9 @@ class RecordOptions:
     header: dict[str, Any] | None = None  # world configuration and seed, when known
     observer: bool = True  # declare the observer token the simulator may wait for
     stop_at_end: bool = True  # stop when the world says it ended
+    # Declare the observer token only once the agents of these robots are seen: a peer
+    # sees a token from the peer itself, so their samples then reach the recorder.
+    agents: tuple[str, ...] = ()
 
 
 def sim_time_of(payload: bytes, last: float | None) -> float | None:
@@ -76,21 +80,26 @@ class Recorder:
                         f"{self.keys.prefix}/alive/**", self.inbox.callback("alive"), history=True
                     )
                 )
-                if self.options.observer:
-                    entities.append(
-                        session.liveliness().declare_token(self.keys.alive_observer(OBSERVER_NAME))
-                    )
+                token_key = self.keys.alive_observer(OBSERVER_NAME)
+
+                def declare_token() -> None:
+                    entities.append(session.liveliness().declare_token(token_key))
+
                 log.info("recording world %s into %s", self.keys.world, self.options.out)
-                self._loop(writer)
+                self._loop(writer, declare_token if self.options.observer else None)
                 writer.flush()
             log.info("recorded %d samples", self.samples)
             return 0
         finally:
             close_session(session, entities)
 
-    def _loop(self, writer: LogWriter) -> None:
+    def _loop(self, writer: LogWriter, declare_token: Callable[[], None] | None) -> None:
         """Record until stopped or, after the world ended, until the simulator and every
         agent are gone: their last samples (final telemetry) come after the end."""
+        awaited = {self.keys.alive_agent(name) for name in self.options.agents}
+        if declare_token is not None and not awaited:
+            declare_token()
+            declare_token = None
         last_time: float | None = None
         ended = False
         producers: set[str] = set()  # liveliness tokens of the simulator and the agents
@@ -109,6 +118,9 @@ class Recorder:
             if item.tag == "alive":
                 if not item.key.startswith(observers):
                     (producers.add if item.alive else producers.discard)(item.key)
+                if declare_token is not None and awaited <= producers:
+                    declare_token()
+                    declare_token = None
             elif item.tag == "s":
                 last_time = sim_time_of(item.payload, last_time)
                 kind = "put" if item.alive else "delete"

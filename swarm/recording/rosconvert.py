@@ -24,7 +24,7 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from swarm import messages as m
-from swarm.keys import WorldKeys
+from swarm.keys import WorldKeys, check_name
 
 SWARM_MSGS = (
     "FiducialDetection",
@@ -213,6 +213,8 @@ class RosConverter:
                 )
             ]
         parts = rest.split("/")
+        if len(parts) == 3 and parts[:2] == ["batch", "cmd"]:
+            return self._cmd_batch(payload, ns)
         if len(parts) < 3 or parts[0] not in ("robot", "agent"):
             return []
         name, what = parts[1], "/".join(parts[2:])
@@ -393,6 +395,21 @@ class RosConverter:
             angular=self._vec(0.0, 0.0, c.w),
         )
         return [(f"/{name}/cmd_vel", "geometry_msgs/msg/Twist", twist, ns)]
+
+    def _cmd_batch(self, payload: bytes, ns: int) -> list[tuple]:
+        """A host's command batch as each robot's ``cmd_vel`` (and ``cmd_task`` when the
+        actuator changes), the topics a host of one robot would have given."""
+        b = m.decode(m.CommandBatch, payload)
+        out = []
+        for name, v, w, task in zip(b.robots, b.v, b.w, b.task):
+            try:
+                check_name("robot name", name)
+            except ValueError as exc:
+                raise m.MessageError(str(exc)) from None
+            if task >= 0:
+                out += self._robot_cmd_task(name, m.TaskCommand(b.tick, task == 1).encode(), ns)
+            out += self._robot_cmd_vel(name, m.VelocityCommand(b.tick, v, w).encode(), ns)
+        return out
 
     def _robot_cmd_task(self, name: str, payload: bytes, ns: int) -> list[tuple]:
         c = m.decode(m.TaskCommand, payload)

@@ -1,9 +1,11 @@
-"""The null lockstep: the processes and messages of a 3-robot lockstep run, with no work.
+"""The null lockstep: the processes and messages of a lockstep run, with no work.
 
 ``sim`` role: per tick, publish a pre-encoded sense frame of a real run's size to each
-robot's sense key and wait, through the same Inbox, for every robot's cmd/vel. ``agent``
-role: answer each sense frame with a pre-encoded command. ``pingpong`` roles measure the
-raw pub/sub round trip between two processes. The benchmark (bench.py) runs them.
+robot's sense key (or, with ``--batch``, one batch of them all) and wait, through the
+same Inbox, for every robot's cmd/vel (or the one command batch). ``agent`` role: answer
+each frame with a pre-encoded command; ``--robot`` repeated hosts several robots in one
+process, as ``swarm agent`` does. ``ping``/``pong`` measure the raw pub/sub round trip
+between two processes. ``swarm bench`` runs them: ``python -m swarm.bench.null ROLE``.
 """
 
 from __future__ import annotations
@@ -25,10 +27,11 @@ def sim(args: argparse.Namespace) -> None:
     session = open_session(Endpoints(listen=(args.endpoint,)))
     inbox = Inbox()
     block = zenoh.CongestionControl.BLOCK
-    sub = session.declare_subscriber(keys.all_commands, inbox.callback("cmd"))
+    commands = keys.all_cmd_batches if args.batch else keys.all_commands
+    sub = session.declare_subscriber(commands, inbox.callback("cmd"))
+    sense_keys = [keys.sense_batch] if args.batch else [keys.robot(n).sense for n in names]
     pubs = [
-        session.declare_publisher(keys.robot(n).sense, congestion_control=block, express=True)
-        for n in names
+        session.declare_publisher(key, congestion_control=block, express=True) for key in sense_keys
     ]
     ready = session.liveliness().declare_subscriber(
         keys.alive_agents, inbox.callback("agent"), history=True
@@ -40,14 +43,14 @@ def sim(args: argparse.Namespace) -> None:
             raise SystemExit("agents did not come")
         if item.tag == "agent" and item.alive:
             live.add(item.key.rsplit("/", 1)[-1])
-    frame = b"\x00" * args.frame_bytes
+    frame = b"\x00" * (args.frame_bytes * (len(names) if args.batch else 1))
     periods = []
     for tick in range(args.ticks + args.warmup):
         t0 = time.perf_counter()
         payload = tick.to_bytes(4, "little") + frame
         for pub in pubs:
             pub.put(payload)
-        waiting = len(names)
+        waiting = 1 if args.batch else len(names)
         while waiting:
             item = inbox.get()
             if item is not None and item.tag == "cmd":
@@ -70,23 +73,32 @@ def sim(args: argparse.Namespace) -> None:
 
 def agent(args: argparse.Namespace) -> None:
     keys = WorldKeys(args.world_id)
-    rk = keys.robot(args.robot)
+    robots = [keys.robot(name) for name in args.robot or ["r0"]]
     session = open_session(Endpoints(connect=(args.endpoint,)))
     inbox = Inbox()
-    sub = session.declare_subscriber(rk.sense, inbox.callback("sense"))
-    pub = session.declare_publisher(
-        rk.cmd_vel, congestion_control=zenoh.CongestionControl.BLOCK, express=True
-    )
-    token = session.liveliness().declare_token(rk.alive_agent)
-    command = b"\x00" * args.command_bytes
+    block = zenoh.CongestionControl.BLOCK
+    entities: list = []
+    if args.batch:
+        entities.append(session.declare_subscriber(keys.sense_batch, inbox.callback("sense")))
+        key = keys.cmd_batch(f"host-{robots[0].name}")
+        pubs = {"": session.declare_publisher(key, congestion_control=block, express=True)}
+    else:
+        for rk in robots:
+            entities.append(session.declare_subscriber(rk.sense, inbox.callback("sense")))
+        pubs = {
+            rk.sense: session.declare_publisher(rk.cmd_vel, congestion_control=block, express=True)
+            for rk in robots
+        }
+    entities += list(pubs.values())
+    entities += [session.liveliness().declare_token(rk.alive_agent) for rk in robots]
+    command = b"\x00" * args.command_bytes * (len(robots) if args.batch else 1)
     while True:
         item = inbox.get()
         if item is None or not item.payload:
             break
-        pub.put(command)
-    token.undeclare()
-    sub.undeclare()
-    pub.undeclare()
+        pubs["" if args.batch else item.key].put(command)
+    for entity in reversed(entities):
+        entity.undeclare()
     session.close()
 
 
@@ -139,7 +151,8 @@ def main() -> None:
     parser.add_argument("--endpoint", required=True)
     parser.add_argument("--world-id", default="null")
     parser.add_argument("--robots", type=int, default=3)
-    parser.add_argument("--robot", default="r0")
+    parser.add_argument("--robot", action="append", help="a robot to host (repeatable)")
+    parser.add_argument("--batch", action="store_true", help="one sample per tick each way")
     parser.add_argument("--ticks", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--frame-bytes", type=int, default=700)

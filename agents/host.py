@@ -1,0 +1,345 @@
+"""An agent host: the agents of one or more robots in one process, on one transport.
+
+It knows nothing of the simulator. For each robot it waits for the robot to appear (its
+liveliness token), asks for the sonar geometry, declares the agent's token, and then
+answers every sense frame with a velocity command. A host of one robot speaks the
+robot's own keys (``sense``, ``cmd/vel``, ``cmd/task``); a host of several takes the
+world's sense batch and answers each tick with one command batch. Each agent keeps its
+own state and random streams (seeded by its robot's name), so hosting changes nothing in
+what an agent does: a seeded lockstep run gives the same results either way.
+
+A tick is handled in two phases for all hosted agents: each answers its frame and shares
+its state, then each asks its peers if it is time. So hosted agents find each other's
+state of the tick, as agents in separate processes do.
+
+The host exits cleanly when the world ends (the world state says so, or the simulator's
+token goes) or on SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from agents.behaviors import Sonars
+from agents.core import AgentCore, agent_rng
+from agents.exchange import KnowledgeExchange, LocalPeers
+from swarm.bus import Bus, Publisher, ZenohBus
+from swarm.config import SwarmConfig
+from swarm.drops import DropCounter
+from swarm.keys import RobotKeys, WorldKeys
+from swarm.messages import (
+    CommandBatch,
+    MessageError,
+    SenseBatch,
+    SenseFrame,
+    SonarGeometry,
+    WorldState,
+    decode,
+)
+from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
+
+log = logging.getLogger("swarm.agent")
+
+GEOMETRY_TIMEOUT_S = 2.0
+WAIT_LOG_PERIOD_S = 5.0
+# A host waits for the frames of all its robots before it answers any; if some never
+# come (a broken subscription), it answers the others after this long, and says so.
+INCOMPLETE_TICK_S = 2.0
+
+
+@dataclass(frozen=True)
+class AgentOptions:
+    robots: tuple[str, ...]
+    mode: str = "rl"
+    seed: int = 1
+    world_id: str = "default"
+    endpoints: Endpoints = Endpoints()
+    batch: bool | None = None  # batched samples; None: when hosting more than one robot
+    host: str | None = None  # the name in the command batch key; None: from the robots
+
+
+class _Agent:
+    """One hosted agent: its robot's keys, its publishers, its core once joined."""
+
+    def __init__(self, bus: Bus, keys: RobotKeys, batch: bool) -> None:
+        self.keys = keys
+        self.name = keys.name
+        self.telemetry = bus.publisher(keys.telemetry)
+        self.cmd_vel: Publisher | None = None
+        self.cmd_task: Publisher | None = None
+        if not batch:
+            self.cmd_vel = bus.publisher(keys.cmd_vel, express=True)
+            self.cmd_task = bus.publisher(keys.cmd_task)
+        self.core: AgentCore | None = None
+        self.pending: SenseFrame | None = None
+        self.robot_alive = False
+
+    def publishers(self) -> list[Publisher]:
+        return [p for p in (self.telemetry, self.cmd_vel, self.cmd_task) if p is not None]
+
+
+class AgentHost(StopOnSignal):
+    def __init__(self, cfg: SwarmConfig, options: AgentOptions) -> None:
+        if not options.robots:
+            raise ValueError("an agent host needs at least one robot")
+        if len(set(options.robots)) != len(options.robots):
+            raise ValueError("a robot is named twice")
+        self.cfg = cfg
+        self.options = options
+        self.keys = WorldKeys(options.world_id)
+        for name in options.robots:
+            self.keys.robot(name)  # a bad name fails here, before anything is declared
+        self.batch = options.batch if options.batch is not None else len(options.robots) > 1
+        self.host_name = options.host or f"host-{options.robots[0]}"
+        self.inbox = Inbox()
+        self.drops = DropCounter(log)
+        self.local = LocalPeers()
+        self.stop_requested = False
+        self.agents: dict[str, _Agent] = {}
+        self.skipped_frames = 0
+        self.last_world_state: tuple[int, float] | None = None
+
+    @property
+    def cores(self) -> dict[str, AgentCore]:
+        return {n: a.core for n, a in self.agents.items() if a.core is not None}
+
+    # ---- the process ---------------------------------------------------------------------
+
+    def run(self, bus: Bus | None = None) -> int:
+        """Run on ``bus`` (closed at the end), or on a Zenoh session of the options."""
+        if bus is None:
+            bus = ZenohBus.open(self.options.endpoints, self.host_name)
+        declared: list[Any] = []
+        try:
+            return self._run(bus, declared)
+        finally:
+            bus.close(declared)
+
+    def _run(self, bus: Bus, declared: list[Any]) -> int:
+        k = self.keys
+        declared.append(bus.subscribe(k.world_state, self.inbox, "world"))
+        declared.append(bus.watch_liveliness(k.alive_sim, self.inbox, "sim"))
+        declared.append(bus.watch_liveliness(k.alive_robots, self.inbox, "robot"))
+        for name in self.options.robots:
+            agent = _Agent(bus, k.robot(name), self.batch)
+            self.agents[name] = agent
+            declared += agent.publishers()
+            if not self.batch:
+                declared.append(bus.subscribe(agent.keys.sense, self.inbox, "sense"))
+        self.cmd_batch: Publisher | None = None
+        if self.batch:
+            declared.append(bus.subscribe(k.sense_batch, self.inbox, "batch"))
+            self.cmd_batch = bus.publisher(k.cmd_batch(self.host_name), express=True)
+            declared.append(self.cmd_batch)
+
+        geometries = self._join(bus)
+        if geometries is None:
+            return 0
+        for name, geometry in geometries.items():
+            self._start_agent(bus, self.agents[name], geometry, declared)
+        log.info(
+            "%s for %s %s live (mode %s, seed %d%s)",
+            "agent" if len(self.agents) == 1 else f"{len(self.agents)} agents",
+            ", ".join(self.agents),
+            "is" if len(self.agents) == 1 else "are",
+            self.options.mode,
+            self.options.seed,
+            ", batched" if self.batch else "",
+        )
+        end = self._loop()
+        if self.skipped_frames or self.drops.total:
+            log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
+        for agent in self.agents.values():
+            core = agent.core
+            if core is not None and core.last_frame is not None:
+                final = core.telemetry(core.last_frame, False, final=True, at=end)
+                agent.telemetry.put(final.encode())
+        return 0
+
+    def _start_agent(
+        self, bus: Bus, agent: _Agent, geometry: SonarGeometry, declared: list[Any]
+    ) -> None:
+        rk, seed = agent.keys, self.options.seed
+        exchange = None
+        if self.options.mode == "hybrid":
+            exchange = KnowledgeExchange(
+                bus,
+                self.keys,
+                rk,
+                self.cfg,
+                lambda stream, name=rk.name: agent_rng(seed, name, stream),
+                self.drops,
+                self.local,
+            )
+            declared.append(exchange)  # undeclared before the session closes
+        agent.core = AgentCore(
+            self.cfg,
+            self.options.mode,
+            seed,
+            rk.name,
+            Sonars.from_geometry(geometry),
+            exchange=exchange,
+            ticks_per_second=round(1 / self.cfg.world.dt),
+        )
+        declared.append(bus.token(rk.alive_agent))
+
+    # ---- joining -------------------------------------------------------------------------
+
+    def _join(self, bus: Bus) -> dict[str, SonarGeometry] | None:
+        """Wait for every robot to appear, then ask for its sonar geometry (Player's
+        request). None when asked to stop, or when the world ends before the host joined."""
+        geometries: dict[str, SonarGeometry] = {}
+        last_log = time.monotonic()
+        while not self.stop_requested:
+            for name, agent in self.agents.items():
+                if agent.robot_alive and name not in geometries:
+                    geometry = self._ask_geometry(bus, agent.keys)
+                    if geometry is not None:
+                        geometries[name] = geometry
+                    else:
+                        log.info("no sonar geometry from %s yet; asking again", name)
+            if len(geometries) == len(self.agents):
+                return geometries
+            waiting = any(not a.robot_alive for a in self.agents.values())
+            item = self.inbox.get(timeout=WAIT_LOG_PERIOD_S if waiting else 0)
+            if item is None:
+                if waiting and time.monotonic() - last_log >= WAIT_LOG_PERIOD_S:
+                    missing = [n for n, a in self.agents.items() if not a.robot_alive]
+                    log.info("waiting for robots %s to appear", ", ".join(missing))
+                    last_log = time.monotonic()
+            elif item.tag == "robot":
+                self._on_robot_token(item)
+            elif item.tag == "world" and self._world_ended(item.payload):
+                log.info("world %s ended before the agents joined", self.keys.world)
+                return None
+        return None
+
+    def _on_robot_token(self, item: Inbound) -> None:
+        agent = self.agents.get(self.keys.robot_of(item.key) or "")
+        if agent is not None:
+            agent.robot_alive = item.alive
+
+    def _ask_geometry(self, bus: Bus, rk: RobotKeys) -> SonarGeometry | None:
+        for key, payload in bus.query([rk.sonar_geometry], None, GEOMETRY_TIMEOUT_S):
+            try:
+                return decode(SonarGeometry, payload)
+            except MessageError as exc:
+                self.drops.drop("invalid", key, str(exc))
+        return None
+
+    def _world_ended(self, payload: bytes) -> bool:
+        try:
+            state = decode(WorldState, payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", self.keys.world_state, str(exc))
+            return False
+        self.last_world_state = (state.tick, state.time)
+        return state.state == "ended"
+
+    # ---- the loop ------------------------------------------------------------------------
+
+    def _loop(self) -> tuple[int, float] | None:
+        """Answer ticks until the world ends or a stop; return the end's (tick, time)."""
+        waiting_since: float | None = None
+        while not self.stop_requested:
+            timeout = None if waiting_since is None else INCOMPLETE_TICK_S
+            first = self.inbox.get(timeout=timeout)
+            items = [first, *self.inbox.drain()] if first is not None else []
+            for item in items:
+                if item.tag == "sense":
+                    self._take_frame(item.key, item.payload)
+                elif item.tag == "batch":
+                    self._take_batch(item)
+                elif item.tag == "world" and self._world_ended(item.payload):
+                    log.info("world %s ended; %s exits", self.keys.world, self.host_name)
+                    self.stop_requested = True
+                    return self.last_world_state
+                elif item.tag == "sim" and not item.alive:
+                    log.info("simulator is gone; %s exits", self.host_name)
+                    self.stop_requested = True
+            if self.stop_requested:
+                break
+            pending = [a for a in self.agents.values() if a.pending is not None]
+            if not pending:
+                waiting_since = None
+            elif len(pending) == len(self.agents):
+                self._answer(pending)
+                waiting_since = None
+            elif waiting_since is None:
+                waiting_since = time.monotonic()
+            elif time.monotonic() - waiting_since >= INCOMPLETE_TICK_S:
+                missing = [a.name for a in self.agents.values() if a.pending is None]
+                log.warning("no frames for %s; answering the others", ", ".join(missing))
+                self._answer(pending)
+                waiting_since = None
+        return None
+
+    def _take_frame(self, key: str, payload: bytes) -> None:
+        """Keep the newest frame of a robot: when a host falls behind the real-time clock,
+        older frames are history. In lockstep there is never more than one."""
+        agent = self.agents.get(self.keys.robot_of(key) or "")
+        if agent is None or agent.core is None:
+            return
+        try:
+            frame = decode(SenseFrame, payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", key, str(exc))
+            return
+        if len(frame.sonar.ranges) != len(agent.core.sonars.cos):
+            self.drops.drop("invalid", key, "sonar count differs from the geometry")
+            return
+        if agent.pending is not None:
+            self.skipped_frames += 1
+        agent.pending = frame
+
+    def _take_batch(self, item: Inbound) -> None:
+        try:
+            batch = decode(SenseBatch, item.payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", item.key, str(exc))
+            return
+        for name, frame in zip(batch.robots, batch.frames):
+            if name in self.agents:
+                self._take_frame(self.agents[name].keys.sense, frame)
+
+    def _answer(self, agents: list[_Agent]) -> None:
+        """Answer one tick of these agents: each answers its frame and shares its state,
+        then each asks its peers if it is time, then the commands go out. In lockstep the
+        world cannot step past this tick until every exchange of the tick is over, which
+        keeps the exchange deterministic."""
+        answers = []
+        for agent in agents:
+            core, frame = agent.core, agent.pending
+            assert core is not None and frame is not None
+            answers.append((agent, frame, core.on_sense(frame)))
+            core.exchange.share(core, frame)
+        for agent, frame, _ in answers:
+            assert agent.core is not None
+            agent.core.exchange.ask(agent.core, frame)
+        for agent, _, out in answers:
+            agent.pending = None
+            if out.telemetry is not None:
+                agent.telemetry.put(out.telemetry.encode())
+            if agent.cmd_vel is not None and agent.cmd_task is not None:
+                if out.task is not None:
+                    agent.cmd_task.put(out.task.encode())
+                agent.cmd_vel.put(out.velocity.encode())
+        if self.cmd_batch is not None:
+            batch = CommandBatch(
+                answers[0][1].tick,
+                tuple(a.name for a, _, _ in answers),
+                tuple(out.velocity.v for _, _, out in answers),
+                tuple(out.velocity.w for _, _, out in answers),
+                tuple(-1 if out.task is None else int(out.task.on) for _, _, out in answers),
+            )
+            self.cmd_batch.put(batch.encode())
+
+
+def run_agents(cfg: SwarmConfig, options: AgentOptions) -> int:
+    """Run a host's agents until their world ends or a signal; return the exit code."""
+    host = AgentHost(cfg, options)
+    host.install_signal_handlers()
+    return host.run()

@@ -1,0 +1,166 @@
+"""The transport the simulator, the agents and the monitor program against.
+
+A :class:`Bus` is one participant's session: it publishes, subscribes, declares
+liveliness tokens and queryables, and asks queries. :class:`ZenohBus` is the real one,
+over a Zenoh session; :mod:`swarm.inproc` implements the same interface in memory, so
+that the same driver and agent code runs as separate processes over Zenoh or as threads
+of one process (``--transport inproc``) with the same results in lockstep.
+
+Everything received goes into an :class:`~swarm.transport.Inbox` (one blocking queue per
+participant), except queries, which a handler answers on the transport's thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import zenoh
+
+from swarm.transport import Endpoints, Inbox, close_session, open_session
+
+# A queryable's handler: the query's payload in, the reply's payload out (None: no reply).
+# The reply goes on the queryable's own key.
+QueryHandler = Callable[[bytes], "bytes | None"]
+
+
+class Entity(Protocol):
+    def undeclare(self) -> None: ...
+
+
+class Publisher(Protocol):
+    """A declared publisher. ``matching`` says whether somebody subscribes; it is kept up
+    to date by the transport, and :meth:`refresh` asks the transport right now."""
+
+    key: str
+    matching: bool
+
+    def put(self, payload: bytes) -> None: ...
+
+    def refresh(self) -> bool: ...
+
+    def undeclare(self) -> None: ...
+
+
+class Bus(Protocol):
+    name: str
+
+    def publisher(self, key: str, *, express: bool = False) -> Publisher: ...
+
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity: ...
+
+    def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        """Tokens matching ``pattern``; the live ones are replayed at once."""
+        ...
+
+    def token(self, key: str) -> Entity: ...
+
+    def queryable(self, key: str, handler: QueryHandler) -> Entity: ...
+
+    def query(
+        self,
+        keys: Sequence[str],
+        payload: bytes | None,
+        timeout: float,
+        remote_only: bool = False,
+    ) -> list[tuple[str, bytes]]:
+        """Ask every queryable on any of ``keys`` at once; return the (key, payload) of
+        each good reply. ``remote_only`` leaves out this participant's own queryables."""
+        ...
+
+    def close(self, entities: Sequence[Any] = ()) -> None:
+        """Undeclare ``entities`` (newest first), then close the session."""
+        ...
+
+
+# ---- Zenoh ------------------------------------------------------------------------------
+
+
+class _ZenohPublisher:
+    def __init__(self, session: zenoh.Session, key: str, express: bool) -> None:
+        self.key = key
+        self._pub = session.declare_publisher(
+            key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
+        )
+        self.matching = False
+        self._listener = self._pub.declare_matching_listener(self._on_match)
+        self.put = self._pub.put
+
+    def _on_match(self, status: zenoh.MatchingStatus) -> None:
+        self.matching = status.matching
+
+    def refresh(self) -> bool:
+        self.matching = self._pub.matching_status.matching
+        return self.matching
+
+    def undeclare(self) -> None:
+        self._listener.undeclare()
+        self._pub.undeclare()
+
+
+class ZenohBus:
+    """A :class:`Bus` over one Zenoh session. Samples and data are sent reliably with
+    congestion control BLOCK: in lockstep none may be lost."""
+
+    def __init__(self, session: zenoh.Session, name: str = "zenoh") -> None:
+        self.session = session
+        self.name = name
+
+    @classmethod
+    def open(cls, endpoints: Endpoints, name: str = "zenoh") -> ZenohBus:
+        return cls(open_session(endpoints), name)
+
+    def publisher(self, key: str, *, express: bool = False) -> Publisher:
+        return _ZenohPublisher(self.session, key, express)
+
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        return self.session.declare_subscriber(pattern, inbox.callback(tag))
+
+    def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        return self.session.liveliness().declare_subscriber(
+            pattern, inbox.callback(tag), history=True
+        )
+
+    def token(self, key: str) -> Entity:
+        return self.session.liveliness().declare_token(key)
+
+    def queryable(self, key: str, handler: QueryHandler) -> Entity:
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                reply = handler(payload)
+                if reply is not None:
+                    query.reply(key, reply)
+            finally:
+                query.drop()
+
+        return self.session.declare_queryable(key, on_query)
+
+    def query(
+        self,
+        keys: Sequence[str],
+        payload: bytes | None,
+        timeout: float,
+        remote_only: bool = False,
+    ) -> list[tuple[str, bytes]]:
+        where = zenoh.Locality.REMOTE if remote_only else zenoh.Locality.ANY
+        handlers = [
+            self.session.get(
+                key,
+                payload=payload,
+                target=zenoh.QueryTarget.ALL,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                timeout=timeout,
+                allowed_destination=where,
+            )
+            for key in keys
+        ]
+        replies = []
+        for handler in handlers:
+            for reply in handler:
+                if reply.ok is not None:  # a timeout or an error reply is left out
+                    replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
+        return replies
+
+    def close(self, entities: Sequence[Any] = ()) -> None:
+        close_session(self.session, entities)

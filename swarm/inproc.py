@@ -1,0 +1,213 @@
+"""An in-memory :class:`~swarm.bus.Bus`: the same interface as Zenoh, for batch work.
+
+An :class:`InprocNetwork` stands for the Zenoh network; each participant (simulator,
+agent host, monitor) opens its own :class:`InprocBus` on it, as each process opens its
+own session. Delivery is synchronous on the publisher's thread: a sample is in every
+matching subscriber's inbox when ``put`` returns, and a query's handlers have run when
+``query`` returns. Key expressions match as Zenoh matches them (``*``, ``**``).
+
+What it does not model: loss, latency, links and leases. Lockstep needs none of them,
+which is why a seeded lockstep run gives the same results here and over Zenoh.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+from collections.abc import Sequence
+from functools import lru_cache
+from typing import Any
+
+import zenoh
+
+from swarm.bus import Entity, QueryHandler
+from swarm.transport import Inbound, Inbox
+
+
+@lru_cache(maxsize=65536)
+def _intersects(pattern: str, key: str) -> bool:
+    return zenoh.KeyExpr(pattern).intersects(zenoh.KeyExpr(key))
+
+
+class _Declared:
+    def __init__(self, undeclare: Any) -> None:
+        self._undeclare = undeclare
+        self._done = False
+
+    def undeclare(self) -> None:
+        if not self._done:
+            self._done = True
+            self._undeclare()
+
+
+class InprocNetwork:
+    """The shared registry of every participant's declarations."""
+
+    def __init__(self) -> None:
+        self._lock = threading.RLock()
+        self._ids = itertools.count()
+        self._subscribers: dict[int, tuple[str, Inbox, str]] = {}
+        self._watchers: dict[int, tuple[str, Inbox, str]] = {}
+        self._tokens: dict[int, tuple[str, InprocBus]] = {}
+        self._queryables: dict[int, tuple[str, QueryHandler, InprocBus]] = {}
+        self._by_key: dict[str, list[tuple[Inbox, str]]] = {}
+
+    def open(self, name: str = "inproc") -> InprocBus:
+        return InprocBus(self, name)
+
+    # ---- subscriptions -------------------------------------------------------------------
+
+    def _add_subscriber(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        with self._lock:
+            sid = next(self._ids)
+            self._subscribers[sid] = (pattern, inbox, tag)
+            self._by_key = {}
+
+        def remove() -> None:
+            with self._lock:
+                self._subscribers.pop(sid, None)
+                self._by_key = {}
+
+        return _Declared(remove)
+
+    def subscribers_for(self, key: str) -> list[tuple[Inbox, str]]:
+        found = self._by_key.get(key)
+        if found is None:
+            with self._lock:
+                found = [
+                    (inbox, tag)
+                    for pattern, inbox, tag in self._subscribers.values()
+                    if _intersects(pattern, key)
+                ]
+                self._by_key[key] = found
+        return found
+
+    # ---- liveliness ----------------------------------------------------------------------
+
+    def _add_token(self, key: str, owner: InprocBus) -> Entity:
+        with self._lock:
+            tid = next(self._ids)
+            self._tokens[tid] = (key, owner)
+            watchers = [(i, t) for p, i, t in self._watchers.values() if _intersects(p, key)]
+        for inbox, tag in watchers:
+            inbox.put(Inbound(tag, key, b"", True))
+
+        def remove() -> None:
+            with self._lock:
+                if self._tokens.pop(tid, None) is None:
+                    return
+                watchers = [(i, t) for p, i, t in self._watchers.values() if _intersects(p, key)]
+            for inbox, tag in watchers:
+                inbox.put(Inbound(tag, key, b"", False))
+
+        return _Declared(remove)
+
+    def _add_watcher(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        with self._lock:
+            wid = next(self._ids)
+            self._watchers[wid] = (pattern, inbox, tag)
+            live = [key for key, _ in self._tokens.values() if _intersects(pattern, key)]
+            for key in live:  # history: the tokens alive now
+                inbox.put(Inbound(tag, key, b"", True))
+
+        def remove() -> None:
+            with self._lock:
+                self._watchers.pop(wid, None)
+
+        return _Declared(remove)
+
+    # ---- queries -------------------------------------------------------------------------
+
+    def _add_queryable(self, key: str, handler: QueryHandler, owner: InprocBus) -> Entity:
+        with self._lock:
+            qid = next(self._ids)
+            self._queryables[qid] = (key, handler, owner)
+
+        def remove() -> None:
+            with self._lock:
+                self._queryables.pop(qid, None)
+
+        return _Declared(remove)
+
+    def _query(
+        self, keys: Sequence[str], payload: bytes | None, asker: InprocBus, remote_only: bool
+    ) -> list[tuple[str, bytes]]:
+        with self._lock:
+            targets = [
+                (qkey, handler)
+                for key in keys
+                for qkey, handler, owner in self._queryables.values()
+                if not (remote_only and owner is asker) and _intersects(key, qkey)
+            ]
+        replies = []
+        for qkey, handler in targets:  # outside the lock: a handler may wait
+            reply = handler(payload or b"")
+            if reply is not None:
+                replies.append((qkey, reply))
+        return replies
+
+
+class _InprocPublisher:
+    def __init__(self, network: InprocNetwork, key: str) -> None:
+        self.key = key
+        self._network = network
+
+    @property
+    def matching(self) -> bool:
+        return bool(self._network.subscribers_for(self.key))
+
+    def refresh(self) -> bool:
+        return self.matching
+
+    def put(self, payload: bytes) -> None:
+        key = self.key
+        for inbox, tag in self._network.subscribers_for(key):
+            inbox.put(Inbound(tag, key, payload, True))
+
+    def undeclare(self) -> None:
+        return None
+
+
+class InprocBus:
+    """One participant's session on an :class:`InprocNetwork`."""
+
+    def __init__(self, network: InprocNetwork, name: str) -> None:
+        self.network = network
+        self.name = name
+        self._declared: list[Entity] = []
+
+    def _keep(self, entity: Entity) -> Entity:
+        self._declared.append(entity)
+        return entity
+
+    def publisher(self, key: str, *, express: bool = False) -> _InprocPublisher:
+        return _InprocPublisher(self.network, key)
+
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        return self._keep(self.network._add_subscriber(pattern, inbox, tag))
+
+    def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+        return self._keep(self.network._add_watcher(pattern, inbox, tag))
+
+    def token(self, key: str) -> Entity:
+        return self._keep(self.network._add_token(key, self))
+
+    def queryable(self, key: str, handler: QueryHandler) -> Entity:
+        return self._keep(self.network._add_queryable(key, handler, self))
+
+    def query(
+        self,
+        keys: Sequence[str],
+        payload: bytes | None,
+        timeout: float,
+        remote_only: bool = False,
+    ) -> list[tuple[str, bytes]]:
+        return self.network._query(keys, payload, self, remote_only)
+
+    def close(self, entities: Sequence[Any] = ()) -> None:
+        """Undeclare everything, as a closing Zenoh session does: tokens go last."""
+        for entity in reversed(entities):
+            entity.undeclare()
+        for entity in reversed(self._declared):
+            entity.undeclare()
+        self._declared = []

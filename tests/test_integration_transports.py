@@ -1,0 +1,83 @@
+"""One seeded lockstep run, three layouts, the same results: one process per agent over
+Zenoh, three agents hosted in one process over Zenoh (batched samples), and everything
+in one process on the in-memory bus. So experiment results computed in process are the
+distributed system's results."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.test_integration_run import numbers, swarm_run
+
+LAYOUTS = {
+    "zenoh, one agent per process": ("--transport", "zenoh"),
+    "zenoh, three agents hosted": ("--transport", "zenoh", "--agents-per-process", "3"),
+    "inproc, one host thread per agent": ("--transport", "inproc"),
+    "inproc, two agents hosted": ("--transport", "inproc", "--agents-per-process", "2"),
+}
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory) -> dict[str, Path]:
+    base = tmp_path_factory.mktemp("layouts")
+    outs = {}
+    for i, (name, args) in enumerate(LAYOUTS.items()):
+        out = base / str(i)
+        done = swarm_run(
+            out, "--mode", "hybrid", "--duration", "300", "--seed", "3", "--no-plots", *args
+        )
+        assert done.returncode == 0, f"{name}: {done.stderr}"
+        outs[name] = out
+    return outs
+
+
+def _comparable(out: Path) -> dict:
+    summary = numbers(json.loads((out / "summary.json").read_text()))
+    for key in ("transport", "agents_per_process"):
+        summary.pop(key)
+    return summary
+
+
+def test_every_layout_gives_the_same_summary_metrics_and_exchanges(runs):
+    first, *others = runs.values()
+    reference = _comparable(first)
+    # The run did something worth comparing: deaths, task points and exchanges.
+    assert reference["totals"]["deaths"] > 0 and reference["totals"]["task_points"] > 0
+    assert all(n > 0 for n in reference["totals"]["exchanges"].values())
+    for name, out in runs.items():
+        assert _comparable(out) == reference, name
+        for table in ("metrics.csv", "exchanges.csv"):
+            assert (out / table).read_text() == (first / table).read_text(), (name, table)
+
+
+def test_the_summary_says_which_layout_ran(runs):
+    seen = {
+        (s["transport"], s["agents_per_process"])
+        for s in (json.loads((out / "summary.json").read_text()) for out in runs.values())
+    }
+    assert seen == {("zenoh", 1), ("zenoh", 3), ("inproc", 1), ("inproc", 2)}
+
+
+def test_hosted_agents_run_in_one_process_and_log_it(runs):
+    logs = runs["zenoh, three agents hosted"] / "logs"
+    assert sorted(p.name for p in logs.glob("*.log")) == ["agents-r0.log", "sim.log"]
+    assert "3 agents for r0, r1, r2 are live" in (logs / "agents-r0.log").read_text()
+    inproc_log = (runs["inproc, two agents hosted"] / "logs" / "inproc.log").read_text()
+    assert "2 agents for r0, r1 are live" in inproc_log
+    assert "agent for r2 is live" in inproc_log
+
+
+def test_the_recorder_needs_zenoh(tmp_path):
+    done = swarm_run(tmp_path / "x", "--transport", "inproc", "--record", str(tmp_path / "x.log"))
+    assert done.returncode == 2
+    assert "--record needs --transport zenoh" in done.stderr
+
+
+def test_an_unknown_transport_is_one_clear_line(tmp_path):
+    done = swarm_run(tmp_path / "x", "--transport", "carrier-pigeon")
+    assert done.returncode == 2
+    assert "unknown transport 'carrier-pigeon'" in done.stderr
+    assert "Traceback" not in done.stderr
