@@ -3,6 +3,7 @@ reader or written by one), sonar geometry, driver keys, the emulator, and bad in
 
 from __future__ import annotations
 
+import logging
 import math
 
 import numpy as np
@@ -10,6 +11,7 @@ import pytest
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from swarm.bridge import BridgeError, cdr
+from swarm.bridge.emulator import Emulator, draw_consumption, markers
 from swarm.bridge.geometry import (
     SONAR_TOLERANCE,
     Pose2D,
@@ -19,8 +21,11 @@ from swarm.bridge.geometry import (
     real_sonar_poses,
     sonar_geometry,
 )
+from swarm.bridge.inputs import DriverInputs
 from swarm.bridge.topics import RosKeys, check_namespace
-from swarm.config import RobotModel
+from swarm.config import RobotModel, WorldConfig
+from swarm.drops import DropCounter
+from swarm.messages import Odometry, SonarScan
 from tests.standin_ros2_robot import (
     float32_cdr,
     odometry_cdr,
@@ -154,3 +159,91 @@ def test_driver_keys_follow_zenoh_bridge_ros2dds():
             check_namespace(bad)
     with pytest.raises(BridgeError, match="unknown driver"):
         RosKeys.of("ns", "player")
+
+
+# ---- the emulator ----------------------------------------------------------------------
+
+
+def test_levels_drain_refill_at_a_station_and_a_dry_tank_kills():
+    world = WorldConfig()
+    emu = Emulator(world, "r0", 1, (0.01, 0.5))
+    assert emu.step(4.0, 3.0, 0.0) == []
+    assert emu.levels == pytest.approx([1.0 - 0.001, 1.0 - 0.05])
+    b = next(s for s in world.stations if s.resource == "B")
+    emu.step(b.x, b.y, 0.1)
+    assert emu.refilling == [False, True]
+    events, steps = [], 0
+    while not events and steps < 100:
+        events = emu.step(4.0, 3.0, 0.2 + steps * 0.1)
+        steps += 1
+    assert [e.event for e in events] == ["death", "restart"] and steps < 25
+    assert emu.deaths == 1 and emu.levels == [1.0, 1.0] and emu.lifetime == 0.0
+    assert (events[1].x, events[1].y) == (4.0, 3.0)  # a real robot restarts where it died
+
+
+def test_task_points_need_the_area_and_the_actuator():
+    world = WorldConfig()
+    emu = Emulator(world, "r0", 1, (0.0, 0.0))
+    ta = world.task_area
+    emu.step(ta.x, ta.y, 0.0)
+    emu.actuator = True
+    for _ in range(10):
+        emu.step(ta.x, ta.y, 0.0)
+    assert emu.points == pytest.approx(1.0)
+    assert emu.task_state(1.0, ta.x, ta.y).working
+
+
+def test_the_emulated_finder_sees_markers_and_other_robots():
+    world = WorldConfig()
+    emu = Emulator(world, "r0", 1, None)
+    found = emu.fiducials(0.0, 4.0, 3.0, 0.0, [(5.0, 3.0)]).detections
+    kinds = [(f.kind, f.id) for f in found]
+    assert kinds == [(m.kind, m.id) for m in markers(world)] + [("robot", -1)]
+    task = next(f for f in found if f.kind == "task")
+    assert task.range == pytest.approx(4.0) and task.bearing == pytest.approx(math.pi)
+    assert found[-1].range == pytest.approx(1.0) and found[-1].bearing == pytest.approx(0.0)
+
+
+def test_consumption_is_drawn_per_robot_and_seed_within_the_range():
+    world = WorldConfig()
+    a = draw_consumption(world, "r0", 1)
+    assert a == draw_consumption(world, "r0", 1) != draw_consumption(world, "r1", 1)
+    assert all(0.010 <= c <= 0.020 for c in a)
+
+
+# ---- driver inputs: bad samples are counted drops --------------------------------------
+
+
+def _inputs(driver: str = "rosaria") -> tuple[DriverInputs, DropCounter]:
+    drops = DropCounter(logging.getLogger("test.bridge"))
+    keys = RosKeys.of("ns", driver)
+    origin = Pose2D(4.0, 3.0, 0.0)
+    log = logging.getLogger("test.bridge")
+    return DriverInputs(keys, MODEL, real_sonar_poses(MODEL), origin, drops, log), drops
+
+
+def test_bad_driver_samples_are_dropped_and_counted_never_raised():
+    inputs, drops = _inputs()
+    for _, raw in _bad_payloads():
+        assert not inputs.on_sample("ns/pose", raw, 1.0)
+        assert not inputs.on_sample("ns/sonar", raw, 1.0)
+    assert not inputs.on_sample("ns/battery_state_of_charge", float32_cdr(1.5), 1.0)
+    assert not inputs.on_sample("ns/battery_state_of_charge", float32_cdr(math.nan), 1.0)
+    assert not inputs.on_sample("ns/other", b"", 1.0)
+    assert drops.counts["invalid"] == 2 * len(_bad_payloads()) + 2
+    assert drops.counts["unknown key"] == 1
+    assert inputs.pose is None and not inputs.fresh(1.0, 1.0)
+
+
+def test_good_driver_samples_make_odometry_and_sonar_in_the_world_frame():
+    inputs, drops = _inputs()
+    assert inputs.on_sample("ns/pose", odometry_cdr(1.0, 0.5, 0.0, 0.2, 0.0, 0.0), 10.0)
+    points = sonar_points(1.0, 0.5, 0.0, (-4.0, -3.0, 4.0, 3.0))
+    assert inputs.on_sample("ns/sonar", point_cloud_cdr(points, 0.0), 10.2)
+    assert inputs.on_sample("ns/battery_state_of_charge", float32_cdr(0.5), 10.2)
+    assert drops.total == 0 and inputs.battery == 0.5
+    assert inputs.fresh(10.5, 1.0) and not inputs.fresh(11.1, 1.0)
+    odom = inputs.odometry(3.0)
+    assert isinstance(odom, Odometry) and (odom.x, odom.y, odom.v) == (5.0, 3.5, 0.2)
+    sonar = inputs.sonar(3.0)
+    assert isinstance(sonar, SonarScan) and sonar.ranges[-1] == pytest.approx(2.5 - 0.136)
