@@ -526,6 +526,85 @@ def launch(
         fail(str(exc))
 
 
+bridge_app = typer.Typer(
+    no_args_is_help=True, help="Bridges that put real robots where the simulator stands."
+)
+app.add_typer(bridge_app, name="bridge")
+
+
+def parse_pose(value: str | None, option: str) -> tuple[float, float, float] | None:
+    if value is None:
+        return None
+    try:
+        x, y, yaw = (float(v) for v in value.split(","))
+    except ValueError:
+        x = y = yaw = math.nan
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        fail(f"{option} must be X,Y,YAW (m, m, rad), not {value!r}")
+    return x, y, yaw
+
+
+@bridge_app.command("ros2")
+def bridge_ros2(
+    robot: Annotated[str, typer.Option("--robot", help="The robot name in the key space.")],
+    ros_namespace: Annotated[
+        str,
+        typer.Option("--ros-namespace", help="The driver's topics are NS/cmd_vel, NS/pose, ..."),
+    ],
+    driver: Annotated[str, typer.Option(help="rosaria or p2os.")] = "rosaria",
+    world: WorldOpt = "paper",
+    seed: SeedOpt = 1,
+    world_id: WorldIdOpt = "default",
+    start_pose: Annotated[
+        str | None,
+        typer.Option(
+            "--start-pose",
+            help="X,Y,YAW (m, m, rad): where the driver's odom origin is in the arena "
+            "(default: the arena's centre, facing +x).",
+        ),
+    ] = None,
+    own_world: Annotated[
+        bool,
+        typer.Option(help="Also be the world: simulator token, world state and clock."),
+    ] = False,
+    duration: Annotated[
+        float | None, typer.Option(help="Stop after this many wall-clock seconds.")
+    ] = None,
+    enable_motors: Annotated[
+        bool, typer.Option(help="Call the driver's enable_motors service at start (RosAria).")
+    ] = True,
+    listen: ListenOpt = None,
+    connect: ConnectOpt = None,
+    zenoh_config: ZenohConfigOpt = None,
+    log_level: LogLevelOpt = "info",
+) -> None:
+    """Drive a real robot's ROS 2 driver (via zenoh-bridge-ros2dds) from an unchanged agent."""
+    die_with_parent()
+    setup_logging(log_level, f"bridge-{robot}")
+    cfg = get_config(world, None)
+    world_id_ok(world_id)
+    from swarm.bridge import BridgeError
+    from swarm.bridge.ros2 import BridgeOptions, run_bridge
+
+    try:
+        check_name("robot name", robot)
+        options = BridgeOptions(
+            robot=robot,
+            namespace=ros_namespace,
+            driver=driver,
+            world_id=world_id,
+            seed=seed,
+            origin=parse_pose(start_pose, "--start-pose"),
+            own_world=own_world,
+            duration=duration,
+            enable_motors=enable_motors,
+            endpoints=endpoints(listen, connect, zenoh_config),
+        )
+        raise typer.Exit(run_bridge(cfg, options))
+    except (BridgeError, TransportError, ValueError) as exc:
+        fail(str(exc))
+
+
 @app.command()
 def version() -> None:
     """Print the version."""

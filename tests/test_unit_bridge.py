@@ -22,6 +22,7 @@ from swarm.bridge.geometry import (
     sonar_geometry,
 )
 from swarm.bridge.inputs import DriverInputs
+from swarm.bridge.ros2 import clamp
 from swarm.bridge.topics import RosKeys, check_namespace
 from swarm.config import RobotModel, WorldConfig
 from swarm.drops import DropCounter
@@ -159,6 +160,11 @@ def test_driver_keys_follow_zenoh_bridge_ros2dds():
             check_namespace(bad)
     with pytest.raises(BridgeError, match="unknown driver"):
         RosKeys.of("ns", "player")
+
+
+def test_commands_are_clamped_to_the_pioneer_limits():
+    assert clamp(2.0, -9.0, MODEL.max_v, MODEL.max_w) == (0.5, -MODEL.max_w)
+    assert clamp(0.1, 0.2, MODEL.max_v, MODEL.max_w) == (0.1, 0.2)
 
 
 # ---- the emulator ----------------------------------------------------------------------
