@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import logging
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,7 +24,7 @@ from swarm.bridge.geometry import (
 )
 from swarm.bridge.inputs import DriverInputs
 from swarm.bridge.ros2 import clamp
-from swarm.bridge.topics import RosKeys, check_namespace
+from swarm.bridge.topics import DRIVERS, RosKeys, check_namespace
 from swarm.config import RobotModel, WorldConfig
 from swarm.drops import DropCounter
 from swarm.messages import Odometry, SonarScan
@@ -160,6 +161,16 @@ def test_driver_keys_follow_zenoh_bridge_ros2dds():
             check_namespace(bad)
     with pytest.raises(BridgeError, match="unknown driver"):
         RosKeys.of("ns", "player")
+
+
+def test_docs_bridge_md_lists_every_driver_topic_with_its_type():
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "bridge.md").read_text()
+    rows = [line for line in doc.splitlines() if line.startswith("| `NS/")]
+    for profile in DRIVERS.values():
+        for topic, msgtype in (profile.cmd_vel, profile.pose, profile.sonar, profile.battery):
+            assert any(f"`NS/{topic}`" in r and msgtype in r for r in rows), (topic, msgtype)
+        if profile.enable_motors:
+            assert any(f"`NS/{profile.enable_motors}`" in r for r in rows)
 
 
 def test_commands_are_clamped_to_the_pioneer_limits():
