@@ -163,3 +163,30 @@ def test_another_experiment_in_the_same_folder_is_refused(tmp_path):
         timeout=60,
     )
     assert done.returncode == 2 and "another experiment" in done.stderr
+
+
+def test_an_experiment_in_process_gives_the_trials_an_experiment_over_zenoh_gives(tmp_path):
+    outs = {}
+    for transport in ("zenoh", "inproc"):
+        out = tmp_path / transport
+        cmd = [sys.executable, "-m", "swarm", "experiment", "quick", "--trials", "1"]
+        cmd += ["--duration", "40", "--modes", "rl", "--modes", "hybrid", "--out", str(out)]
+        cmd += ["--transport", transport]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, done.stdout + done.stderr
+        assert json.loads((out / "protocol.json").read_text())["transport"] == transport
+        outs[transport] = out
+    assert "over the `inproc` transport" in (outs["inproc"] / "report.md").read_text()
+    for trial in ("rl-000", "hybrid-000"):
+        a, b = (outs[t] / "trials" / trial / "metrics.csv" for t in ("zenoh", "inproc"))
+        assert a.read_text() == b.read_text(), trial
+
+
+def test_an_unknown_transport_is_refused():
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "experiment", "quick", "--transport", "telepathy"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2 and "unknown transport 'telepathy'" in done.stderr
