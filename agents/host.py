@@ -21,8 +21,10 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from agents import checkpoint
 from agents.behaviors import Sonars
 from agents.core import AgentCore, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
@@ -59,6 +61,8 @@ class AgentOptions:
     endpoints: Endpoints = Endpoints()
     batch: bool | None = None  # batched samples; None: when hosting more than one robot
     host: str | None = None  # the name in the command batch key; None: from the robots
+    checkpoint_dir: Path | None = None  # save and resume the learning state here
+    checkpoint_every_s: float = 60.0  # simulated s between checkpoints (and at exit)
 
 
 class _Agent:
@@ -76,6 +80,8 @@ class _Agent:
         self.core: AgentCore | None = None
         self.pending: SenseFrame | None = None
         self.robot_alive = False
+        self.checkpoint: Path | None = None
+        self.checkpoint_time: float | None = None  # simulated s of the last checkpoint
 
     def publishers(self) -> list[Publisher]:
         return [p for p in (self.telemetry, self.cmd_vel, self.cmd_task) if p is not None]
@@ -155,9 +161,21 @@ class AgentHost(StopOnSignal):
         for agent in self.agents.values():
             core = agent.core
             if core is not None and core.last_frame is not None:
+                self._save_checkpoint(agent, core.last_frame.time)
                 final = core.telemetry(core.last_frame, False, final=True, at=end)
                 agent.telemetry.put(final.encode())
         return 0
+
+    def _save_checkpoint(self, agent: _Agent, time_s: float) -> None:
+        if agent.checkpoint is None or agent.core is None:
+            return
+        state = checkpoint.snapshot(agent.core, agent.name, self.keys.world, time_s)
+        try:
+            checkpoint.save(agent.checkpoint, state)
+        except OSError as exc:
+            log.error("cannot write the checkpoint %s: %s", agent.checkpoint, exc)
+            return
+        agent.checkpoint_time = time_s
 
     def _start_agent(
         self, bus: Bus, agent: _Agent, geometry: SonarGeometry, declared: list[Any]
@@ -184,6 +202,11 @@ class AgentHost(StopOnSignal):
             exchange=exchange,
             ticks_per_second=round(1 / self.cfg.world.dt),
         )
+        if self.options.checkpoint_dir is not None:
+            agent.checkpoint = checkpoint.checkpoint_path(
+                self.options.checkpoint_dir, self.keys.world, rk.name
+            )
+            checkpoint.resume(agent.core, agent.checkpoint, rk.name, self.keys.world)
         declared.append(bus.token(rk.alive_agent))
 
     # ---- joining -------------------------------------------------------------------------
@@ -319,8 +342,14 @@ class AgentHost(StopOnSignal):
         for agent, frame, _ in answers:
             assert agent.core is not None
             agent.core.exchange.ask(agent.core, frame)
-        for agent, _, out in answers:
+        every = self.options.checkpoint_every_s
+        for agent, frame, out in answers:
             agent.pending = None
+            if agent.checkpoint is not None:
+                if agent.checkpoint_time is None:
+                    agent.checkpoint_time = frame.time
+                elif frame.time - agent.checkpoint_time >= every - 1e-9:
+                    self._save_checkpoint(agent, frame.time)
             if out.telemetry is not None:
                 agent.telemetry.put(out.telemetry.encode())
             if agent.cmd_vel is not None and agent.cmd_task is not None:

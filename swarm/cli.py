@@ -191,6 +191,13 @@ def agent(
             "(default: when hosting more than one)."
         ),
     ] = None,
+    checkpoint_dir: Annotated[
+        Path | None,
+        typer.Option(help="Save the learning state here, and resume from it at start."),
+    ] = None,
+    checkpoint_every: Annotated[
+        float, typer.Option(help="Simulated seconds between checkpoints (also at exit).")
+    ] = 60.0,
     log_level: LogLevelOpt = "info",
 ) -> None:
     """Run agents: behaviours, Q-learning and (hybrid) the knowledge exchange. Each
@@ -204,6 +211,8 @@ def agent(
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
+    if not (checkpoint_every > 0 and math.isfinite(checkpoint_every)):
+        fail("--checkpoint-every must be a positive number of simulated seconds")
     try:
         options = AgentOptions(
             tuple(robot),
@@ -212,6 +221,8 @@ def agent(
             world_id,
             endpoints(listen, connect, zenoh_config),
             batch=batch,
+            checkpoint_dir=checkpoint_dir,
+            checkpoint_every_s=checkpoint_every,
         )
         raise typer.Exit(run_agents(cfg, options))
     except (TransportError, ValueError) as exc:
