@@ -40,6 +40,10 @@ class ThresholdExchange(Protocol):
 
     def ask(self, core: AgentCore, frame: SenseFrame) -> None: ...
 
+    def on_new_world(self, core: AgentCore) -> None:
+        """The simulator came back: forget the state of ticks that may happen again."""
+        ...
+
 
 class FixedThresholds:
     """random and rl modes: thresholds stay as drawn."""
@@ -54,6 +58,9 @@ class FixedThresholds:
         return None
 
     def ask(self, core: AgentCore, frame: SenseFrame) -> None:
+        return None
+
+    def on_new_world(self, core: AgentCore) -> None:
         return None
 
 
@@ -102,12 +109,22 @@ class AgentCore:
         self.action_start = 0.0
         self.counter = RewardCounter()
         self.deaths = 0
-        self.actuator = False
+        self.actuator: bool | None = False  # None: unknown, say it at the next frame
         self.last_reward = 0.0
         self.exchanges = 0  # fusions that changed this agent's thresholds
         self.last_frame: SenseFrame | None = None
         # Per resource: it has been below its threshold since its last completed refuel.
         self.needs_turnaround = [False, False]
+
+    def new_world(self) -> None:
+        """The simulator came back, resumed from its checkpoint or afresh: keep everything
+        learnt, forget the world (the running action, the tick, the actuator's state)."""
+        self.last_frame = None
+        self.action = None
+        self.counter = RewardCounter()
+        self.needs_turnaround = [False, False]
+        self.actuator = None
+        self.exchange.on_new_world(self)
 
     # ---- decisions -----------------------------------------------------------------------
 

@@ -114,6 +114,13 @@ class KnowledgeExchange:
         for offer in offers:
             self._fuse(core, frame, "peer", [offer], dropped=0)
 
+    def on_new_world(self, core: AgentCore) -> None:
+        with self.lock:
+            self.snapshots.clear()
+            self.pending = []
+            self.answered = set()
+        self.death_pending = False
+
     def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
         self.death_pending = True  # asked after this frame is answered, see ask
 

@@ -12,8 +12,10 @@ A tick is handled in two phases for all hosted agents: each answers its frame an
 its state, then each asks its peers if it is time. So hosted agents find each other's
 state of the tick, as agents in separate processes do.
 
-The host exits cleanly when the world ends (the world state says so, or the simulator's
-token goes) or on SIGINT/SIGTERM.
+The host exits cleanly when the world ends (the world state says so) or on SIGINT or
+SIGTERM. A simulator that vanishes without ending its world has crashed: the agents keep
+what they learnt, wait, and rejoin the next simulator of the world (resumed from its
+checkpoint or afresh).
 """
 
 from __future__ import annotations
@@ -106,6 +108,7 @@ class AgentHost(StopOnSignal):
         self.stop_requested = False
         self.agents: dict[str, _Agent] = {}
         self.skipped_frames = 0
+        self.sim_gone = False
         self.last_world_state: tuple[int, float] | None = None
 
     @property
@@ -280,9 +283,8 @@ class AgentHost(StopOnSignal):
                     log.info("world %s ended; %s exits", self.keys.world, self.host_name)
                     self.stop_requested = True
                     return self.last_world_state
-                elif item.tag == "sim" and not item.alive:
-                    log.info("simulator is gone; %s exits", self.host_name)
-                    self.stop_requested = True
+                elif item.tag == "sim":
+                    self._on_sim_token(item.alive)
             if self.stop_requested:
                 break
             pending = [a for a in self.agents.values() if a.pending is not None]
@@ -300,6 +302,21 @@ class AgentHost(StopOnSignal):
                 waiting_since = None
         return None
 
+    def _on_sim_token(self, alive: bool) -> None:
+        """A simulator that vanishes without ending its world crashed: the agents stay,
+        keep what they learnt, and carry on with the next simulator of this world."""
+        if not alive:
+            log.warning("the simulator is gone; %s waits for it to come back", self.host_name)
+            self.sim_gone = True
+            for agent in self.agents.values():
+                agent.pending = None
+        elif self.sim_gone:
+            log.info("a simulator is back; %s rejoins its world", self.host_name)
+            self.sim_gone = False
+            for agent in self.agents.values():
+                if agent.core is not None:
+                    agent.core.new_world()
+
     def _take_frame(self, key: str, payload: bytes) -> None:
         """Keep the newest frame of a robot: when a host falls behind the real-time clock,
         older frames are history. In lockstep there is never more than one."""
@@ -314,6 +331,9 @@ class AgentHost(StopOnSignal):
         if len(frame.sonar.ranges) != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return
+        last = agent.core.last_frame
+        if last is not None and frame.tick <= last.tick:
+            agent.core.new_world()  # a restarted simulator, seen before its token
         if agent.pending is not None:
             self.skipped_frames += 1
         agent.pending = frame

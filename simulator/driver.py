@@ -20,8 +20,10 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig, config_to_dict
@@ -53,6 +55,9 @@ class SimOptions:
     wait_for_agents: bool = True  # lockstep: start when every robot has an agent
     observers: tuple[str, ...] = ()  # liveliness names to wait for before the first step
     endpoints: Endpoints = Endpoints()
+    checkpoint: Path | None = None  # save the world here, and resume it from here
+    checkpoint_every_s: float = 60.0  # simulated s between checkpoints (also at the end)
+    fresh: bool = False  # start afresh even if the checkpoint exists
 
 
 class _RobotFace:
@@ -89,7 +94,7 @@ class SimDriver(StopOnSignal):
     def __init__(self, cfg: SwarmConfig, options: SimOptions) -> None:
         self.cfg = cfg
         self.options = options
-        self.engine = Engine(cfg.world, options.seed)
+        self.engine = self._make_engine()
         self.keys = WorldKeys(options.world_id)
         self.inbox = Inbox()
         self.drops = DropCounter(log)
@@ -97,6 +102,24 @@ class SimDriver(StopOnSignal):
         self.live_observers: set[str] = set()
         self.stop_requested = False
         self.ticks_per_second = round(1.0 / cfg.world.dt)
+
+    def _make_engine(self) -> Engine:
+        """A new world, or the one saved in the checkpoint (CheckpointError if it is bad:
+        the user decides, with --fresh, to throw it away)."""
+        path = self.options.checkpoint
+        if path is None or self.options.fresh or not Path(path).exists():
+            return Engine(self.cfg.world, self.options.seed)
+        engine = load_engine(path, self.cfg.world, self.options.seed)
+        log.info("resumed the world from %s at t=%.1f s (tick %d)", path, engine.time, engine.tick)
+        return engine
+
+    def _save_checkpoint(self) -> None:
+        if self.options.checkpoint is None:
+            return
+        try:
+            save_engine(self.engine, self.options.checkpoint, self.options.seed)
+        except OSError as exc:
+            log.error("cannot write the checkpoint %s: %s", self.options.checkpoint, exc)
 
     # ---- the process ---------------------------------------------------------------------
 
@@ -116,6 +139,7 @@ class SimDriver(StopOnSignal):
             else:
                 self._run_realtime(self.options.rtf)
             self._publish_status()
+            self._save_checkpoint()
             self._world_state("ended")
             log.info(
                 "world %s ended at t=%.1f s (tick %d); drops: %s",
@@ -272,6 +296,10 @@ class SimDriver(StopOnSignal):
             face.status.put(self.engine.status(i).encode())
 
     def _step(self) -> None:
+        if self.options.checkpoint is not None:
+            every = max(1, round(self.options.checkpoint_every_s / self.cfg.world.dt))
+            if self.engine.tick % every == 0 and self.engine.tick > 0:
+                self._save_checkpoint()
         for i, event in self.engine.step():
             self.faces[i].event.put(event.encode())
             if event.event == "death":

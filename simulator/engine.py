@@ -134,6 +134,22 @@ class Engine:
     def time(self) -> float:
         return self.tick * self.cfg.dt
 
+    # ---- checkpoints ----------------------------------------------------------------------
+
+    def state(self) -> dict[str, Any]:
+        """Everything the world is, as picklable data (pymunk spaces pickle)."""
+        state = dict(self.__dict__)
+        state.pop("_batch")  # a native buffer, made again on restore
+        state["_observation"] = None
+        return state
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> Engine:
+        engine = cls.__new__(cls)
+        engine.__dict__.update(state)
+        engine._map_bodies()
+        return engine
+
     # ---- construction -------------------------------------------------------------------
 
     def _build_space(self) -> None:

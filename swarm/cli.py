@@ -144,6 +144,16 @@ def sim(
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     zenoh_config: ZenohConfigOpt = None,
+    checkpoint: Annotated[
+        Path | None,
+        typer.Option(help="Save the world to this file, and resume it from there at start."),
+    ] = None,
+    checkpoint_every: Annotated[
+        float, typer.Option(help="Simulated seconds between world checkpoints.")
+    ] = 60.0,
+    fresh: Annotated[
+        bool, typer.Option(help="Start a new world even if the checkpoint exists.")
+    ] = False,
     log_level: LogLevelOpt = "info",
 ) -> None:
     """Run the simulator: pymunk physics behind each robot's Pioneer 2DX key space."""
@@ -163,7 +173,12 @@ def sim(
         wait_for_agents=wait_for_agents,
         observers=tuple(observer or ()),
         endpoints=endpoints(listen, connect, zenoh_config),
+        checkpoint=checkpoint,
+        checkpoint_every_s=checkpoint_every,
+        fresh=fresh,
     )
+    if not (checkpoint_every > 0 and math.isfinite(checkpoint_every)):
+        fail("--checkpoint-every must be a positive number of simulated seconds")
     try:
         raise typer.Exit(run_simulator(cfg, options))
     except (TransportError, ValueError) as exc:

@@ -74,3 +74,55 @@ def test_a_killed_agent_is_not_waited_for_and_resumes_from_its_checkpoint(procs,
         assert final["updates"] >= after.updates and final["time"] >= saved["time"]
     finally:
         obs.close()
+
+
+def test_a_killed_simulator_resumes_its_world_and_the_agents_carry_on(procs, tmp_path):
+    ep, wid = new_endpoint(), "simfault"
+    common = ["--world-id", wid, "--robots", "2", "--seed", "6"]
+    world_file = tmp_path / "world.ckpt"
+    sim = ["sim", *common, "--listen", ep, "--observer", "test", "--duration", "400"]
+    sim += ["--checkpoint", str(world_file), "--checkpoint-every", "30"]
+    procs.start("sim", *sim)
+    obs = Observer(ep, wid)
+    try:
+        for r in ("r0", "r1"):
+            procs.start(r, "agent", "--robot", r, *common, "--connect", ep)
+        obs.wait_for(lambda: obs.agents == {"r0", "r1"}, "both agents")
+        obs.declare_observer_token()
+        obs.wait_for(lambda: obs.sim_time("r0") >= 100.0, "100 simulated seconds")
+        procs.procs["sim"].kill()
+        procs.wait("sim")
+        obs.wait_for(lambda: not obs.sim_alive, "the simulator's token to go")
+        header = json.loads(world_file.read_bytes().split(b"\n", 1)[0])
+        assert header["tick"] >= 900 and header["tick"] % 300 == 0
+        # The agents stay up and wait.
+        assert all(procs.procs[r].poll() is None for r in ("r0", "r1"))
+        obs.status.clear()
+        procs.start("sim-again", *sim)
+        obs.wait_for(lambda: obs.sim_alive, "a simulator again")
+        obs.wait_for(lambda: len(obs.status.get("r0", [])) > 0, "the resumed world")
+        assert obs.status["r0"][0].time == header["tick"] / 10  # resumed, not afresh
+        assert "resumed the world from" in procs.log("sim-again")
+        obs.wait_for(lambda: obs.sim_time("r0") >= header["tick"] / 10 + 20, "the world to go on")
+        assert all(s.commanded for r in ("r0", "r1") for s in obs.status[r][-3:])
+        for r in ("r0", "r1"):
+            assert "waits for it to come back" in procs.log(r)
+        obs.wait_for(obs.ended, "the end of the world", timeout=180)
+        assert obs.world_states[-1].time == 400.0
+        for name in ("sim-again", "r0", "r1"):
+            assert procs.wait(name) == 0, procs.log(name)
+    finally:
+        obs.close()
+
+
+def test_a_bad_world_checkpoint_is_one_clear_line_and_fresh_starts_anew(procs, tmp_path):
+    bad = tmp_path / "world.ckpt"
+    bad.write_bytes(b'{"magic": "something else"}\nxx')
+    procs.start("sim", "sim", "--checkpoint", str(bad), "--duration", "1")
+    assert procs.wait("sim") == 2
+    assert "not a world checkpoint" in procs.log("sim") and "Traceback" not in procs.log("sim")
+    ep = new_endpoint()
+    args = ["sim", "--checkpoint", str(bad), "--fresh", "--duration", "5", "--listen", ep]
+    procs.start("fresh", *args, "--no-wait-for-agents")
+    assert procs.wait("fresh") == 0, procs.log("fresh")
+    assert json.loads(bad.read_bytes().split(b"\n", 1)[0])["tick"] == 50  # saved at the end
