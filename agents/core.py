@@ -260,4 +260,5 @@ class AgentCore:
             self.learner.flat(),
             self.exchanges,
             final,
+            0,
         )

@@ -166,6 +166,7 @@ class AgentHost(StopOnSignal):
             if core is not None and core.last_frame is not None:
                 self._save_checkpoint(agent, core.last_frame.time)
                 final = core.telemetry(core.last_frame, False, final=True, at=end)
+                final.dropped = self.drops.total
                 agent.telemetry.put(final.encode())
         return 0
 
@@ -331,11 +332,13 @@ class AgentHost(StopOnSignal):
         if len(frame.sonar.ranges) != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return
+        if agent.pending is not None:
+            self.skipped_frames += 1
+            if frame.tick <= agent.pending.tick:
+                return  # older than the one waiting (a stale or replayed sample)
         last = agent.core.last_frame
         if last is not None and frame.tick <= last.tick:
             agent.core.new_world()  # a restarted simulator, seen before its token
-        if agent.pending is not None:
-            self.skipped_frames += 1
         agent.pending = frame
 
     def _take_batch(self, item: Inbound) -> None:
@@ -371,6 +374,7 @@ class AgentHost(StopOnSignal):
                 elif frame.time - agent.checkpoint_time >= every - 1e-9:
                     self._save_checkpoint(agent, frame.time)
             if out.telemetry is not None:
+                out.telemetry.dropped = self.drops.total
                 agent.telemetry.put(out.telemetry.encode())
             if agent.cmd_vel is not None and agent.cmd_task is not None:
                 if out.task is not None:

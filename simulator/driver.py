@@ -34,6 +34,7 @@ from swarm.messages import (
     CommandBatch,
     MessageError,
     SenseBatch,
+    SimHealth,
     TaskCommand,
     VelocityCommand,
     WorldState,
@@ -156,6 +157,8 @@ class SimDriver(StopOnSignal):
         keys = self.keys
         self.clock_pub = bus.publisher(keys.clock)
         self.world_pub = bus.publisher(keys.world_state)
+        self.health_pub = bus.publisher(keys.sim_health)
+        declared.append(self.health_pub)
         self.batch_pub = bus.publisher(keys.sense_batch, express=True)
         declared += [self.clock_pub, self.world_pub, self.batch_pub]
         declared.append(bus.subscribe(keys.all_commands, self.inbox, "cmd"))
@@ -269,6 +272,12 @@ class SimDriver(StopOnSignal):
         if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())
         status_due = e.tick % self.ticks_per_second == 0
+        if status_due:
+            counts = self.drops.as_dict()
+            health = SimHealth(
+                e.tick, e.time, self.drops.total, tuple(counts), tuple(counts.values())
+            )
+            self.health_pub.put(health.encode())
         frames = []
         for i, face in enumerate(self.faces):
             if status_due:

@@ -27,6 +27,7 @@ class KeyDoc:
 KEYS: tuple[KeyDoc, ...] = (
     KeyDoc("swarm/{w}/clock", "sim -> any", "Clock", "every step, when subscribed"),
     KeyDoc("swarm/{w}/world/state", "sim -> any", "WorldState", "on start and end"),
+    KeyDoc("swarm/{w}/sim/health", "sim -> any", "SimHealth", "1 Hz simulated"),
     KeyDoc(
         "swarm/{w}/robot/{robot}/odom", "sim -> agent", "Odometry", "every step, when subscribed"
     ),
@@ -136,6 +137,10 @@ class WorldKeys:
     @property
     def world_state(self) -> str:
         return f"{self.prefix}/world/state"
+
+    @property
+    def sim_health(self) -> str:
+        return f"{self.prefix}/sim/health"
 
     @property
     def everything(self) -> str:

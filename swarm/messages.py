@@ -487,6 +487,21 @@ class SenseFrame(Message):
 
 
 @message
+class SimHealth(Message):
+    """The simulator's count of dropped samples (bad input), by reason."""
+
+    KIND = "sim_health"
+    tick: int
+    time: float
+    dropped: int
+    reasons: tuple[str, ...]
+    counts: tuple[int, ...]
+
+    def check(self) -> None:
+        _require(len(self.reasons) == len(self.counts), "sim_health: reasons and counts differ")
+
+
+@message
 class SenseBatch(Message):
     """Every robot's sense frame of one tick in one sample, for agent hosts that drive
     several robots. Each frame is an encoded :class:`SenseFrame`, so that a host decodes
@@ -559,6 +574,7 @@ class Telemetry(Message):
     q: tuple[float, ...]  # the Q-table, row-major (9 states x 3 actions)
     exchanges: int  # knowledge exchanges so far that changed the thresholds
     final: bool  # the last sample before the agent exits
+    dropped: int  # samples the agent's process dropped so far (bad input)
 
     def check(self) -> None:
         _require(0 <= self.state < 9, "telemetry: state outside 0..8")

@@ -74,6 +74,7 @@ def test_documented_keys_are_the_ones_the_key_space_builds():
         rk.alive_robot,
         rk.world.clock,
         rk.world.world_state,
+        rk.world.sim_health,
         rk.world.alive_sim,
         rk.world.alive_observer("o"),
         rk.exchange_events,

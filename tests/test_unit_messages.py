@@ -31,6 +31,7 @@ from swarm.messages import (
     RobotStatus,
     SenseBatch,
     SenseFrame,
+    SimHealth,
     SonarGeometry,
     SonarPose,
     SonarScan,
@@ -73,9 +74,10 @@ SAMPLES = {
     ),
     "cmd_batch": CommandBatch(15, ("r0", "r1"), (0.5, 0.0), (-0.2, 0.1), (-1, 1)),
     "cmd_vel": VelocityCommand(15, 0.5, -0.2),
+    "sim_health": SimHealth(15, 1.5, 3, ("invalid", "unknown robot"), (2, 1)),
     "cmd_task": TaskCommand(15, True),
     "telemetry": Telemetry(
-        15, 1.5, "rl", 4, "work", True, 0.5, (0.3, 0.4), 1.0, 0.3, 5, (0.0,) * 27, 0, False
+        15, 1.5, "rl", 4, "work", True, 0.5, (0.3, 0.4), 1.0, 0.3, 5, (0.0,) * 27, 0, False, 0
     ),
     "exchange_query": ExchangeQuery(300, "range", (0.3, 0.6), 42.0, 1.0, 2.0),
     "exchange_answer": ExchangeAnswer(300, (0.2, 0.7), 120.5),

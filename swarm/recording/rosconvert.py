@@ -450,6 +450,7 @@ class RosConverter:
                     q=np.array(x.q, dtype=np.float64),
                     exchanges=x.exchanges,
                     final=x.final,
+                    dropped=x.dropped,
                 ),
                 t,
             )

@@ -12,3 +12,4 @@ int64 updates
 float64[] q                 # 9 states x 3 actions, row-major
 int64 exchanges
 bool final
+int64 dropped               # samples the agent's process dropped (bad input)
