@@ -228,6 +228,13 @@ def agent(
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     if not (checkpoint_every > 0 and math.isfinite(checkpoint_every)):
         fail("--checkpoint-every must be a positive number of simulated seconds")
+    names = cfg.world.names()
+    unknown = [r for r in robot if r not in names]
+    if unknown:
+        fail(
+            f"no robot {unknown[0]!r} in world {cfg.world.name} ({', '.join(names)}); "
+            "give the agent the simulator's --world and --robots"
+        )
     try:
         options = AgentOptions(
             tuple(robot),

@@ -47,13 +47,35 @@ class Endpoints:
         return cls(tuple(listen or ()), tuple(connect or ()), mode, config_file)
 
 
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+
+
+def check_endpoint(endpoint: str) -> str:
+    """Refuse an endpoint that cannot parse (Zenoh would retry it for ever): PROTO/HOST:PORT
+    with a known protocol and a port in 1..65535; an IPv4 address must be one."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or not rest:
+        raise TransportError(f"endpoint {endpoint!r} is not of the form tcp/HOST:PORT")
+    if proto not in _IP_PROTOCOLS:
+        if proto.startswith("unixsock"):
+            return endpoint
+        raise TransportError(f"endpoint {endpoint!r}: unknown protocol {proto!r}")
+    address = rest.split("#", 1)[0].split("?", 1)[0]
+    host, colon, port = address.rpartition(":")
+    if not colon or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise TransportError(f"endpoint {endpoint!r}: expected HOST:PORT with a port 1..65535")
+    octets = host.split(".")
+    if len(octets) == 4 and all(o.isdigit() for o in octets) and any(int(o) > 255 for o in octets):
+        raise TransportError(f"endpoint {endpoint!r}: {host} is not an IPv4 address")
+    return endpoint
+
+
 def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
     """A zenoh.Config for these endpoints; loopback-only unless a file says otherwise."""
     if endpoints.mode not in ("peer", "client", "router"):
         raise TransportError(f"unknown Zenoh mode {endpoints.mode!r}: peer, client or router")
     for ep in (*endpoints.listen, *endpoints.connect):
-        if "/" not in ep:
-            raise TransportError(f"endpoint {ep!r} is not of the form tcp/HOST:PORT")
+        check_endpoint(ep)
     if endpoints.config_file is not None:
         path = Path(endpoints.config_file)
         if not path.is_file():
