@@ -126,3 +126,49 @@ def test_a_bad_world_checkpoint_is_one_clear_line_and_fresh_starts_anew(procs, t
     procs.start("fresh", *args, "--no-wait-for-agents")
     assert procs.wait("fresh") == 0, procs.log("fresh")
     assert json.loads(bad.read_bytes().split(b"\n", 1)[0])["tick"] == 50  # saved at the end
+
+
+LEASE_CONFIG = """{
+  mode: "peer",
+  scouting: { multicast: { enabled: false } },
+  listen: { endpoints: ["tcp/127.0.0.1:0"] },
+  // A hung process is noticed when its lease runs out.
+  transport: { link: { tx: { lease: 2000, keep_alive: 4 } } },
+}
+"""
+
+
+def test_a_hung_agent_is_noticed_within_the_lease_and_rejoins_after_sigcont(procs, tmp_path):
+    config = tmp_path / "lease.json5"
+    config.write_text(LEASE_CONFIG)
+    ep, wid = new_endpoint(), "hung"
+    common = ["--world-id", wid, "--robots", "2", "--seed", "5", "--zenoh-config", str(config)]
+    procs.start("sim", "sim", *common, "--listen", ep, "--observer", "test")
+    obs = Observer(ep, wid)
+    try:
+        for r in ("r0", "r1"):
+            procs.start(r, "agent", "--robot", r, *common, "--connect", ep)
+        obs.wait_for(lambda: obs.agents == {"r0", "r1"}, "both agents")
+        obs.declare_observer_token()
+        obs.wait_for(lambda: obs.sim_time("r1") >= 10.0, "the world to run")
+        hung = procs.procs["r0"]
+        hung.send_signal(signal.SIGSTOP)
+        stopped_at = time.monotonic()
+        try:
+            obs.wait_for(lambda: "r0" not in obs.agents, "the hung agent's token to go", 30)
+            noticed = time.monotonic() - stopped_at
+            t = obs.sim_time("r1")
+            obs.wait_for(lambda: obs.sim_time("r1") >= t + 5.0, "the world to go on without it")
+            obs.wait_for(lambda: not obs.status["r0"][-1].commanded, "r0 stopped by the watchdog")
+        finally:
+            hung.send_signal(signal.SIGCONT)
+        obs.wait_for(lambda: "r0" in obs.agents, "the agent back after SIGCONT", 60)
+        obs.wait_for(lambda: obs.status["r0"][-1].commanded, "r0 commanded again", 60)
+        print(f"hung agent noticed after {noticed:.2f} s")
+        assert noticed < 2.0 * 2 + 1.0, f"noticed after {noticed:.1f} s with a 2 s lease"
+        procs.procs["sim"].send_signal(signal.SIGTERM)
+        obs.wait_for(obs.ended, "the end of the world")
+        for name in ("sim", "r0", "r1"):
+            assert procs.wait(name) == 0, procs.log(name)
+    finally:
+        obs.close()
