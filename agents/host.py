@@ -312,11 +312,10 @@ class AgentHost(StopOnSignal):
             for agent in self.agents.values():
                 agent.pending = None
         elif self.sim_gone:
-            log.info("a simulator is back; %s rejoins its world", self.host_name)
+            # The same simulator after a network cut, or a new one: a new one's frames go
+            # back in time (afresh, or to its checkpoint), and _take_frame sees that.
+            log.info("a simulator is back; %s carries on", self.host_name)
             self.sim_gone = False
-            for agent in self.agents.values():
-                if agent.core is not None:
-                    agent.core.new_world()
 
     def _take_frame(self, key: str, payload: bytes) -> None:
         """Keep the newest frame of a robot: when a host falls behind the real-time clock,
