@@ -3,13 +3,16 @@
 It knows nothing of the simulator. It waits for its robot to appear (the robot's
 liveliness token), asks for the sonar geometry, declares its own token, and then answers
 every sense frame with a velocity command. It exits cleanly when the world ends (the
-world state says so, or the simulator's token goes) or on SIGINT/SIGTERM.
+world state says so, or the simulator's token goes) or on SIGINT/SIGTERM. A client that
+loses its router sees every token go: it waits for the router to come back, and leaves
+only when the router is there and the simulator's token stays gone.
 """
 
 from __future__ import annotations
 
 import logging
 import signal
+import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -35,6 +38,7 @@ log = logging.getLogger("swarm.agent")
 
 GEOMETRY_TIMEOUT_S = 2.0
 WAIT_LOG_PERIOD_S = 5.0
+SIM_GONE_GRACE_S = 1.0  # with a router: how long the simulator's token must stay gone
 
 
 @dataclass(frozen=True)
@@ -58,6 +62,8 @@ class AgentProcess:
         self.core: AgentCore | None = None
         self.skipped_frames = 0
         self.last_world_state: tuple[int, float] | None = None
+        self.sim_gone_at: float | None = None  # when the simulator's token went (router)
+        self.router_lost = False
 
     def request_stop(self, *_: Any) -> None:
         self.stop_requested = True
@@ -119,16 +125,15 @@ class AgentProcess:
         )
 
         end: tuple[int, float] | None = None
+        had_router = bool(session.info.routers_zid())
         publishers = (cmd_vel, cmd_task, telemetry)
         while not self.stop_requested:
-            first = self.inbox.get()
-            if first is None:
-                continue
+            first = self.inbox.get(timeout=None if self.sim_gone_at is None else 0.25)
             # Whatever queued up while we were busy: answer only the newest sense frame.
             # In lockstep there is never more than one; when an agent joins late or falls
             # behind the real-time clock, older frames are history.
             newest = None
-            for item in (first, *self.inbox.drain()):
+            for item in (first, *self.inbox.drain()) if first is not None else ():
                 if item.tag == "sense":
                     if newest is not None:
                         self.skipped_frames += 1
@@ -137,9 +142,15 @@ class AgentProcess:
                     log.info("world %s ended; agent for %s exits", self.keys.world, rk.name)
                     end = self.last_world_state
                     self.stop_requested = True
+                elif item.tag == "sim" and item.alive and self.sim_gone_at is not None:
+                    log.info("simulator is back; agent for %s carries on", rk.name)
+                    self.sim_gone_at, self.router_lost = None, False
+                elif item.tag == "sim" and not item.alive and had_router:
+                    self.sim_gone_at = time.monotonic()  # our link, or the simulator?
                 elif item.tag == "sim" and not item.alive:
                     log.info("simulator is gone; agent for %s exits", rk.name)
                     self.stop_requested = True
+            self._check_sim_gone(session)
             if newest is not None and not self.stop_requested:
                 self._answer(core, newest, *publishers)
         if self.skipped_frames or self.drops.total:
@@ -148,6 +159,19 @@ class AgentProcess:
             final = core.telemetry(core.last_frame, False, final=True, at=end)
             telemetry.put(final.encode())
         return 0
+
+    def _check_sim_gone(self, session: zenoh.Session) -> None:
+        """The simulator's token went: leave if it stays gone while the router is there."""
+        if self.sim_gone_at is None:
+            return
+        now = time.monotonic()
+        if not session.info.routers_zid():
+            if not self.router_lost:
+                log.warning("lost the router; agent for %s waits for it", self.robot.name)
+            self.router_lost, self.sim_gone_at = True, now
+        elif now - self.sim_gone_at >= SIM_GONE_GRACE_S:
+            log.info("simulator is gone; agent for %s exits", self.robot.name)
+            self.stop_requested = True
 
     def _join(self, session: zenoh.Session) -> SonarGeometry | None:
         """Wait for the robot to appear, then ask for its sonar geometry (Player's request).
