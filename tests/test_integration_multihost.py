@@ -19,6 +19,7 @@ import pytest
 
 from swarm.config import load_config
 from tests.netns import HostProcesses, Lan, RelayObserver, cannot_make_namespaces
+from tests.procs import Observer, ProcessGroup, new_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
 CLIENT = str(ROOT / "deploy" / "client.json5")
@@ -125,7 +126,10 @@ def test_a_hybrid_world_across_three_hosts_survives_a_pulled_cable(
         obs.wait_ready()
         everyone = set(SPAWN)
         obs.wait_for(lambda: obs.agents == everyone, "all four agents, from two hosts", 60)
+        obs.wait_for(lambda: obs.sim_time("r0") >= 10.0, "10 simulated seconds", 60)
+        start = time.monotonic()
         obs.wait_for(lambda: obs.sim_time("r0") >= 60.0, "60 simulated seconds", 60)
+        timings["world rate, all hosts up (sim s per wall s)"] = 50 / (time.monotonic() - start)
         # (1) every agent commands its robot across the LAN, and the world advances.
         assert all(commanded_since(obs, r, 0.0) for r in everyone)
 
@@ -146,7 +150,9 @@ def test_a_hybrid_world_across_three_hosts_survives_a_pulled_cable(
             30,
         )
         timings["hostA robots halted after cut (wall s)"] = time.monotonic() - cut
-        obs.wait_for(lambda: obs.sim_time("r2") >= cut_sim + 60, "60 s more with hostA cut off", 60)
+        halt = time.monotonic()
+        obs.wait_for(lambda: obs.sim_time("r2") >= cut_sim + 60, "60 s more, hostA cut off", 60)
+        timings["world rate with hostA cut (sim s per wall s)"] = 55 / (time.monotonic() - halt)
         for r in a_robots:
             late = [o for o in obs.odom[r] if o.time > cut_sim + 5]
             assert late and all(o.v == 0.0 and o.w == 0.0 for o in late), r
@@ -190,28 +196,46 @@ def test_a_hybrid_world_across_three_hosts_survives_a_pulled_cable(
     finally:
         obs.close()
 
-    # (2) The range gate across hosts: an asker fuses no more answers than there were
-    # robots within the radius, whichever host they were on; and the first exchanges
-    # (robots 1 m from a robot of the other host) did cross between hosts.
+    # (2) The range gate across hosts: a fusion (as asker or as peer) takes in no more
+    # offers than there were robots within the radius at that tick, whichever host they
+    # were on, so none at all with nobody near; and exchanges did cross between hosts
+    # (askers whose only robots in range were on the other host).
     host_of = {r: h for h, robots in HOSTS.items() for r in robots}
     poses = poses_by_tick(obs, dt)
     crossed = 0
     for robot, events in obs.exchanges.items():
         for e in events:
-            if e.role != "asker":
-                continue
+            if e.role not in ("asker", "peer"):
+                continue  # a death's exchange asks everyone (D = A), by design
             near = in_range(poses, robot, e.tick, radius + SLACK_M)
             assert near is not None, (robot, e.tick)
             assert e.peers <= len(near), (robot, e, near)
             tight = in_range(poses, robot, e.tick, radius - SLACK_M) or set()
-            if e.peers and tight and all(host_of[n] != host_of[robot] for n in near):
+            if e.role == "asker" and tight and all(host_of[n] != host_of[robot] for n in near):
                 crossed += 1
     assert crossed >= 2, {r: [(e.tick, e.peers) for e in ev] for r, ev in obs.exchanges.items()}
-    asks = [e for ev in obs.exchanges.values() for e in ev if e.role == "asker"]
-    timings["asker exchanges checked against the range gate"] = len(asks)
-    timings["... of which fused answers"] = sum(1 for e in asks if e.peers)
-    timings["... of which surely across hosts"] = crossed
+    fusions = [e for ev in obs.exchanges.values() for e in ev if e.role in ("asker", "peer")]
+    timings["fusions (asker or peer) checked against the range gate"] = len(fusions)
+    timings["... askers whose only robots in range were on the other host"] = crossed
     print("\nmultihost timings:", file=sys.stderr)
     for what, value in timings.items():
         print(f"  {what}: {value:.2f}" if isinstance(value, float) else f"  {what}: {value}",
               file=sys.stderr)  # fmt: skip
+
+
+def test_an_agent_leaves_when_the_simulator_dies_and_its_router_stays(procs: ProcessGroup) -> None:
+    """Loopback, no namespaces: the agent tells a dead simulator from a lost router."""
+    ep, wid = new_endpoint(), "simdies"
+    procs.start("router", "router", "--config", ROUTER, "--listen", ep)
+    client = ["--zenoh-config", CLIENT, "--connect", ep, "--world-id", wid, "--robots", "1"]
+    procs.start("sim", "sim", *client)
+    obs = Observer(ep, wid, mode="client")
+    try:
+        procs.start("r0", "agent", "--robot", "r0", *client)
+        obs.wait_for(lambda: obs.sim_time("r0") >= 5.0, "the agent driving its robot")
+        procs.procs["sim"].send_signal(signal.SIGKILL)
+        assert procs.wait("r0", timeout=30) == 0
+        log = procs.log("r0")
+        assert "simulator is gone" in log and "lost the router" not in log, log
+    finally:
+        obs.close()
