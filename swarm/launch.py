@@ -180,15 +180,22 @@ class Launcher:
             self._start(item)
 
     def _stop_all(self) -> None:
-        running = [i.process for i in self.items if i.process and i.process.poll() is None]
-        for proc in running:
-            proc.send_signal(signal.SIGTERM)
-        for proc in running:
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        """SIGTERM every process, routers last: the world's end (or a recorder's last
+        samples) must still reach the other hosts through this host's router."""
+        for routers in (False, True):
+            running = [
+                i.process
+                for i in self.items
+                if i.process and i.process.poll() is None and (i.spec.kind == "router") == routers
+            ]
+            for proc in running:
+                proc.send_signal(signal.SIGTERM)
+            for proc in running:
+                try:
+                    proc.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
 
 
 def run_launch(manifest: Path, host: str, logs: Path) -> int:

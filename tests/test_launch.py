@@ -118,3 +118,32 @@ def test_the_shipped_example_manifest_parses():
         (agent,) = load_manifest(lab, host)
         assert agent.kind == "agent" and agent.args[agent.args.index("--robot") + 1] == robot
         assert "--zenoh-config" in agent.args and "hybrid" in agent.args
+
+
+def test_stopping_the_base_host_ends_the_world_for_every_agent(tmp_path):
+    """The base launcher stops its router last, so the world's end reaches every agent
+    and the robots' launcher finishes by itself."""
+    ep = new_endpoint()
+    path = manifest(tmp_path, ep)
+    base = start_launch(path, "base", tmp_path / "logs-base")
+    robots = start_launch(path, "robots", tmp_path / "logs-robots")
+    obs = None
+    try:
+        read_until(robots, "started agent-r1")
+        obs = Observer(ep, "lab", mode="client")
+        obs.wait_for(lambda: obs.agents == {"r0", "r1"}, "both agents")
+        obs.declare_observer_token()
+        obs.wait_for(lambda: obs.sim_time("r1") >= 5.0, "the world to run")
+        base.send_signal(signal.SIGTERM)
+        assert base.wait(timeout=60) == 0
+        assert robots.wait(timeout=60) == 0
+        for r in ("r0", "r1"):
+            log = (tmp_path / "logs-robots" / f"agent-{r}.log").read_text()
+            assert "world lab ended" in log, log
+    finally:
+        if obs is not None:
+            obs.close()
+        for launcher in (robots, base):
+            if launcher.poll() is None:
+                launcher.kill()
+                launcher.wait()
