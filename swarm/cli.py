@@ -592,6 +592,10 @@ def router(
 ) -> None:
     """Run a Zenoh router (router mode, from the Python package: no zenohd needed)."""
     setup_logging(log_level, "router")
+    # Closing a dead client's TCP link can block a receiving thread for the 10 s TCP
+    # linger time; with Zenoh's default two threads, two lost hosts stall the router
+    # (deploy/router.json5). Set before the first session, which starts the runtime.
+    os.environ.setdefault("ZENOH_RUNTIME", "(rx: (worker_threads: 8))")
     import threading
 
     from swarm.transport import open_session
