@@ -84,6 +84,7 @@ class _Agent:
         self.robot_alive = False
         self.checkpoint: Path | None = None
         self.checkpoint_time: float | None = None  # simulated s of the last checkpoint
+        self.last_answer: tuple[bytes, ...] = ()  # the encoded commands of the last tick
 
     def publishers(self) -> list[Publisher]:
         return [p for p in (self.telemetry, self.cmd_vel, self.cmd_task) if p is not None]
@@ -109,6 +110,7 @@ class AgentHost(StopOnSignal):
         self.agents: dict[str, _Agent] = {}
         self.skipped_frames = 0
         self.sim_gone = False
+        self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
         self.last_world_state: tuple[int, float] | None = None
 
     @property
@@ -336,6 +338,9 @@ class AgentHost(StopOnSignal):
             if frame.tick <= agent.pending.tick:
                 return  # older than the one waiting (a stale or replayed sample)
         last = agent.core.last_frame
+        if last is not None and frame.tick == last.tick and agent.pending is None:
+            self._answer_again(agent, frame.tick)  # the simulator sent it again
+            return
         if last is not None and frame.tick <= last.tick:
             agent.core.new_world()  # a restarted simulator, seen before its token
         agent.pending = frame
@@ -349,6 +354,19 @@ class AgentHost(StopOnSignal):
         for name, frame in zip(batch.robots, batch.frames):
             if name in self.agents:
                 self._take_frame(self.agents[name].keys.sense, frame)
+
+    def _answer_again(self, agent: _Agent, tick: int) -> None:
+        """The same commands again for a frame answered already: the simulator sends a
+        frame again when its answer did not come (lost in a reconnection)."""
+        if self.cmd_batch is not None:
+            if self.last_batch is not None and self.last_batch[0] == tick:
+                self.cmd_batch.put(self.last_batch[1])
+                self.last_batch = (tick - 1, b"")  # once per tick, not once per robot
+            return
+        publishers = (agent.cmd_task, agent.cmd_vel)
+        for pub, payload in zip(publishers, agent.last_answer):
+            if pub is not None and payload:
+                pub.put(payload)
 
     def _answer(self, agents: list[_Agent]) -> None:
         """Answer one tick of these agents: each answers its frame and shares its state,
@@ -376,9 +394,12 @@ class AgentHost(StopOnSignal):
                 out.telemetry.dropped = self.drops.total
                 agent.telemetry.put(out.telemetry.encode())
             if agent.cmd_vel is not None and agent.cmd_task is not None:
-                if out.task is not None:
-                    agent.cmd_task.put(out.task.encode())
-                agent.cmd_vel.put(out.velocity.encode())
+                task = out.task.encode() if out.task is not None else b""
+                velocity = out.velocity.encode()
+                if task:
+                    agent.cmd_task.put(task)
+                agent.cmd_vel.put(velocity)
+                agent.last_answer = (task, velocity)
         if self.cmd_batch is not None:
             batch = CommandBatch(
                 answers[0][1].tick,
@@ -387,7 +408,9 @@ class AgentHost(StopOnSignal):
                 tuple(out.velocity.w for _, _, out in answers),
                 tuple(-1 if out.task is None else int(out.task.on) for _, _, out in answers),
             )
-            self.cmd_batch.put(batch.encode())
+            payload = batch.encode()
+            self.cmd_batch.put(payload)
+            self.last_batch = (batch.tick, payload)
 
 
 def run_agents(cfg: SwarmConfig, options: AgentOptions) -> int:

@@ -45,6 +45,11 @@ from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
 log = logging.getLogger("swarm.sim")
 
 WAIT_LOG_PERIOD_S = 5.0
+# Lockstep: a tick's frame goes again to a robot whose answer has not come after this
+# long. After a reconnection an agent's token can reach us before its subscription, so
+# the frame went to nobody; a duplicate is harmless (the agent answers it again).
+RESEND_S = 1.0
+ROUTER_CHECK_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -161,18 +166,55 @@ class SimDriver(StopOnSignal):
         declared.append(self.health_pub)
         self.batch_pub = bus.publisher(keys.sense_batch, express=True)
         declared += [self.clock_pub, self.world_pub, self.batch_pub]
-        declared.append(bus.subscribe(keys.all_commands, self.inbox, "cmd"))
-        declared.append(bus.subscribe(keys.all_cmd_batches, self.inbox, "batch"))
+
         geometry = self.engine.sonar_geometry().encode()
         for name in self.engine.names:
             rk = keys.robot(name)
             faces.append(_RobotFace(bus, rk))
             declared.append(bus.queryable(rk.sonar_geometry, lambda _, g=geometry: g))
-        declared.append(bus.watch_liveliness(keys.alive_agents, self.inbox, "agent"))
-        declared.append(bus.watch_liveliness(keys.alive_observers, self.inbox, "observer"))
+        self.bus = bus
+        self.inputs: list[Any] = []
+        self._declare_inputs()
+        declared.append(self)  # its inputs are undeclared with the rest
         declared.append(bus.token(keys.alive_sim))
         for name in self.engine.names:
             declared.append(bus.token(keys.alive_robot(name)))
+
+    def _declare_inputs(self) -> None:
+        """What the simulator listens to: commands and the agents' and observers' tokens."""
+        keys, bus = self.keys, self.bus
+        self.inputs = [
+            bus.subscribe(keys.all_commands, self.inbox, "cmd"),
+            bus.subscribe(keys.all_cmd_batches, self.inbox, "batch"),
+            bus.watch_liveliness(keys.alive_agents, self.inbox, "agent"),
+            bus.watch_liveliness(keys.alive_observers, self.inbox, "observer"),
+        ]
+        self.routers_checked = time.monotonic()
+
+    def _check_routers(self) -> None:
+        """Once a second, behind a router: ask which agents are alive, and if the token
+        watch missed one (Zenoh 1.x does not always re-deliver tokens to a client whose
+        router was restarted), declare the inputs again and take the agent in."""
+        now = time.monotonic()
+        if now - self.routers_checked < ROUTER_CHECK_S:
+            return
+        self.routers_checked = now
+        if not self.bus.routers():
+            return
+        alive = self.bus.live_tokens(self.keys.alive_agents)
+        missed = {k for k in alive if self.keys.robot_of(k) not in self.live_agents}
+        if not missed:
+            return
+        log.warning("the token watch missed %s: declaring the inputs again", sorted(missed))
+        self.undeclare()
+        self._declare_inputs()
+        for key in sorted(missed):
+            self._handle(Inbound("agent", key, b"", True))
+
+    def undeclare(self) -> None:
+        for entity in reversed(self.inputs):
+            entity.undeclare()
+        self.inputs = []
 
     def _world_state(self, state: str) -> None:
         e = self.engine
@@ -297,14 +339,27 @@ class SimDriver(StopOnSignal):
             frames.append(frame)
             if face.sense.matching:
                 face.sense.put(frame)
+        batch = SenseBatch(e.tick, e.time, e.names, tuple(frames)).encode()
         if self.batch_pub.matching:
-            self.batch_pub.put(SenseBatch(e.tick, e.time, e.names, tuple(frames)).encode())
+            self.batch_pub.put(batch)
+        self._tick_frames = (frames, batch)
+
+    def _resend(self, robots: set[str]) -> None:
+        """This tick's frames again, to the robots still awaited."""
+        frames, batch = self._tick_frames
+        for name in robots:
+            face = self.faces[self.engine.index[name]]
+            if face.sense.refresh():
+                face.sense.put(frames[self.engine.index[name]])
+        if self.batch_pub.refresh():
+            self.batch_pub.put(batch)
 
     def _publish_status(self) -> None:
         for i, face in enumerate(self.faces):
             face.status.put(self.engine.status(i).encode())
 
     def _step(self) -> None:
+        self._check_routers()
         if self.options.checkpoint is not None:
             every = max(1, round(self.options.checkpoint_every_s / self.cfg.world.dt))
             if self.engine.tick % every == 0 and self.engine.tick > 0:
@@ -355,12 +410,19 @@ class SimDriver(StopOnSignal):
             self._publish_tick()
             waited = 0.0
             while awaited and not self.stop_requested:
-                item = self.inbox.get(timeout=WAIT_LOG_PERIOD_S)
+                item = self.inbox.get(timeout=RESEND_S)
                 if item is None:
-                    waited += WAIT_LOG_PERIOD_S
-                    log.info(
-                        "tick %d: waiting %.0f s for %s", self.engine.tick, waited, sorted(awaited)
-                    )
+                    waited += RESEND_S
+                    self._check_routers()
+                    awaited &= self.live_agents
+                    self._resend(awaited)
+                    if waited % WAIT_LOG_PERIOD_S < RESEND_S:
+                        log.info(
+                            "tick %d: waiting %.0f s for %s",
+                            self.engine.tick,
+                            waited,
+                            sorted(awaited),
+                        )
                     continue
                 awaited.difference_update(self._handle(item))
                 awaited &= self.live_agents

@@ -68,6 +68,10 @@ class Bus(Protocol):
         each good reply. ``remote_only`` leaves out this participant's own queryables."""
         ...
 
+    def routers(self) -> tuple[str, ...]:
+        """The routers this session is linked to now (none for peers in a mesh)."""
+        ...
+
     def close(self, entities: Sequence[Any] = ()) -> None:
         """Undeclare ``entities`` (newest first), then close the session."""
         ...
@@ -161,6 +165,16 @@ class ZenohBus:
                 if reply.ok is not None:  # a timeout or an error reply is left out
                     replies.append((str(reply.ok.key_expr), reply.ok.payload.to_bytes()))
         return replies
+
+    def routers(self) -> tuple[str, ...]:
+        return tuple(sorted(str(z) for z in self.session.info.routers_zid()))
+
+    def live_tokens(self, pattern: str, timeout: float = 1.0) -> set[str]:
+        return {
+            str(r.ok.key_expr)
+            for r in self.session.liveliness().get(pattern, timeout=timeout)
+            if r.ok is not None
+        }
 
     def close(self, entities: Sequence[Any] = ()) -> None:
         close_session(self.session, entities)

@@ -204,6 +204,9 @@ class InprocBus:
     ) -> list[tuple[str, bytes]]:
         return self.network._query(keys, payload, self, remote_only)
 
+    def routers(self) -> tuple[str, ...]:
+        return ()
+
     def close(self, entities: Sequence[Any] = ()) -> None:
         """Undeclare everything, as a closing Zenoh session does: tokens go last."""
         for entity in reversed(entities):

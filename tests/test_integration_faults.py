@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from pathlib import Path
 
 from swarm.messages import Telemetry, decode
 from tests.procs import Observer, new_endpoint
@@ -166,6 +167,44 @@ def test_a_hung_agent_is_noticed_within_the_lease_and_rejoins_after_sigcont(proc
         obs.wait_for(lambda: obs.status["r0"][-1].commanded, "r0 commanded again", 60)
         print(f"hung agent noticed after {noticed:.2f} s")
         assert noticed < 2.0 * 2 + 1.0, f"noticed after {noticed:.1f} s with a 2 s lease"
+        procs.procs["sim"].send_signal(signal.SIGTERM)
+        obs.wait_for(obs.ended, "the end of the world")
+        for name in ("sim", "r0", "r1"):
+            assert procs.wait(name) == 0, procs.log(name)
+    finally:
+        obs.close()
+
+
+CLIENT = Path(__file__).resolve().parents[1] / "deploy" / "client.json5"
+
+
+def test_a_killed_router_restarted_on_its_address_gets_everyone_back(procs):
+    ep, wid = new_endpoint(), "routerfault"
+    procs.start("router", "router", "--listen", ep)
+    client = ["--zenoh-config", str(CLIENT), "--connect", ep, "--world-id", wid, "--robots", "2"]
+    procs.start("sim", "sim", *client, "--observer", "test")
+    obs = Observer(ep, wid, mode="client", config=CLIENT)
+    try:
+        for r in ("r0", "r1"):
+            procs.start(r, "agent", "--robot", r, *client)
+        obs.wait_for(lambda: obs.agents == {"r0", "r1"}, "both agents, through the router")
+        obs.declare_observer_token()
+        obs.wait_for(lambda: obs.sim_time("r0") >= 10.0, "the world to run")
+        procs.procs["router"].kill()
+        procs.wait("router")
+        obs.wait_for(lambda: not obs.sim_alive, "everyone to see the router gone")
+        before = obs.sim_time("r0")
+        procs.start("router-again", "router", "--listen", ep)
+        obs.wait_for(lambda: obs.sim_alive and obs.agents == {"r0", "r1"}, "everyone back", 60)
+        obs.wait_for(
+            lambda: all(obs.status[r][-1].commanded for r in ("r0", "r1")),
+            "both robots commanded again",
+            60,
+        )
+        t = obs.sim_time("r0")
+        obs.wait_for(lambda: obs.sim_time("r0") >= max(t, before) + 10.0, "the world to go on")
+        for name in ("sim", "r0", "r1"):
+            assert procs.procs[name].poll() is None, procs.log(name)  # nobody gave up
         procs.procs["sim"].send_signal(signal.SIGTERM)
         obs.wait_for(obs.ended, "the end of the world")
         for name in ("sim", "r0", "r1"):
