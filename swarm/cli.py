@@ -607,6 +607,44 @@ def router(
 
 
 @app.command()
+def certs(
+    out: Annotated[Path, typer.Argument(help="Folder for the credentials and configurations.")],
+    robot: Annotated[
+        list[str] | None,
+        typer.Option("--robot", help="A robot of the deployment (repeatable; default r0 r1 r2)."),
+    ] = None,
+    auth: Annotated[
+        str, typer.Option(help="tls: mutual certificates; usrpwd: user names and passwords.")
+    ] = "tls",
+    router_listen: Annotated[
+        str | None,
+        typer.Option(
+            help="The router's endpoint (default tls/127.0.0.1:7447, tcp/... for usrpwd)."
+        ),
+    ] = None,
+    bridges: Annotated[
+        bool, typer.Option(help="Also a bridge-<robot> identity per robot.")
+    ] = False,
+    san: Annotated[
+        list[str] | None,
+        typer.Option("--san", help="Another name of the router, e.g. DNS:base or IP:10.0.0.1."),
+    ] = None,
+    days: Annotated[int, typer.Option(min=1, help="Validity of the certificates.")] = 825,
+) -> None:
+    """Make a CA, a certificate per process (or passwords), the router's configuration with
+    its access-control list, and each process's client configuration (docs/security.md)."""
+    from swarm.certs import CertError, write_deployment
+
+    robots = robot or ["r0", "r1", "r2"]
+    try:
+        paths = write_deployment(out, robots, auth, router_listen, bridges, tuple(san or ()), days)
+    except (CertError, ValueError) as exc:
+        fail(str(exc))
+    for path in paths:
+        typer.echo(str(path))
+
+
+@app.command()
 def launch(
     manifest: Annotated[Path, typer.Argument(help="A deployment manifest (TOML), see deploy/.")],
     host: Annotated[str, typer.Option("--host", help="Which host of the manifest this is.")],

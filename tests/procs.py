@@ -66,9 +66,13 @@ class ProcessGroup:
 class Observer:
     """A Zenoh session in the test process that records a world's samples."""
 
-    def __init__(self, endpoint: str, world_id: str, mode: str = "peer") -> None:
+    def __init__(
+        self, endpoint: str, world_id: str, mode: str = "peer", config_file: Path | None = None
+    ) -> None:
         self.keys = WorldKeys(world_id)
-        self.session = open_session(Endpoints(connect=(endpoint,), mode=mode))
+        self.session = open_session(
+            Endpoints(connect=(endpoint,), mode=mode, config_file=config_file)
+        )
         self.inbox = Inbox()
         self.entities: list[Any] = []
         self.status: dict[str, list[RobotStatus]] = {}
