@@ -327,12 +327,16 @@ def hybrid_world(tmp_path: Path) -> Path:
     path = tmp_path / "world.toml"
     path.write_text(
         "[world]\nrobots = 2\nspawn_points = [[1.0, 1.0], [2.0, 1.0]]\n[exchange]\nperiod_s = 5.0\n"
+        # Answers always in time, whatever the load: the runs must not depend on the wall clock.
+        "timeout_s = 10.0\n"
     )
     return path
 
 
-def hybrid_run(procs, tmp_path: Path, secure: Path | None, wid: str) -> dict[str, Any]:
-    """A 30 s hybrid world of two robots 1 m apart, every process a router's client."""
+def hybrid_run(
+    procs, tmp_path: Path, secure: Path | None, wid: str, duration: float = 30.0
+) -> dict[str, Any]:
+    """A hybrid world of two robots 1 m apart, every process a router's client."""
     world = hybrid_world(tmp_path)
     if secure is None:
         ep = new_endpoint()
@@ -354,7 +358,7 @@ def hybrid_run(procs, tmp_path: Path, secure: Path | None, wid: str) -> dict[str
         "--zenoh-config",
         str(conf["sim"]),
         "--duration",
-        "30",
+        str(duration),
         "--observer",
         "monitor",
     )
@@ -380,6 +384,10 @@ def hybrid_run(procs, tmp_path: Path, secure: Path | None, wid: str) -> dict[str
         obs.wait_for(lambda: obs.agents == set(ROBOTS), "both agents")
         obs.declare_observer_token("monitor")
         obs.wait_for(obs.ended, "the end of the world")
+        # The last status samples and telemetry come on other subscriptions: wait for them.
+        end = obs.world_states[-1].time
+        obs.wait_for(lambda: all(obs.sim_time(r) >= end for r in ROBOTS), "the last status")
+        obs.wait_for(lambda: all(telemetry[r] and telemetry[r][-1].final for r in ROBOTS), "finals")
         for name in ("sim", *ROBOTS):
             assert procs.wait(f"{wid}-{name}") == 0, procs.log(f"{wid}-{name}")
         wall = time.monotonic() - t0
@@ -404,6 +412,9 @@ def test_a_hybrid_run_under_the_secure_profile_behaves_as_without_it(procs, tmp_
     print(f"\nhybrid 30 s, 2 robots: plain {plain['wall']:.1f} s, secure {secure['wall']:.1f} s")
     assert plain["end"] == secure["end"] == 30.0
     assert len(plain["status"]["r0"]) >= 30
+    for r in ROBOTS:
+        diff = [(a, b) for a, b in zip(plain["status"][r], secure["status"][r]) if a != b]
+        assert not diff, f"{r} first differs at {diff[0]}"
     assert secure["status"] == plain["status"]
     assert secure["final"] == plain["final"]
     assert all(plain["final"][r][2] > 0 for r in ROBOTS)  # they learnt something
@@ -411,3 +422,59 @@ def test_a_hybrid_run_under_the_secure_profile_behaves_as_without_it(procs, tmp_
     assert roles == {"asker", "peer"}  # the knowledge exchange ran through the ACL
     assert secure["exchanges"] == plain["exchanges"]
     assert secure["dropped"] == plain["dropped"] == [0, 0, 0]
+
+
+def allowed(acl: dict[str, Any], who: str, message: str, key: str) -> bool:
+    """Whether the ACL lets ``who`` send ``message`` on ``key`` (ingress), by Zenoh's own
+    inclusion of key expressions."""
+    rules = {r["id"]: r for r in acl["rules"]}
+    policy = next(p for p in acl["policies"] if p["subjects"] == [who])
+    return any(
+        message in rules[rid]["messages"]
+        and "ingress" in rules[rid]["flows"]
+        and any(zenoh.KeyExpr(k).includes(zenoh.KeyExpr(key)) for k in rules[rid]["key_exprs"])
+        for rid in policy["rules"]
+    )
+
+
+def test_the_acl_covers_every_documented_key_for_its_writer_only():
+    from swarm.certs import access_control
+    from swarm.keys import KEYS
+
+    acl = access_control(["r0", "r1"])
+    identities = ["sim", "agent-r0", "agent-r1", "recorder", "monitor"]
+    for doc in KEYS:
+        key = doc.template.format(w="w", robot="r0", host="host-r0", i=3, j=4, name="monitor")
+        writer = doc.direction.split(" ")[0]
+        if doc.direction.startswith("agent host ->"):  # robot names ride in the payload
+            message, writers = "put", []
+        elif "(liveliness)" in doc.direction:
+            message = "liveliness_token"
+            writers = {"sim": ["sim"], "agent": ["agent-r0"], "observer": ["monitor"]}[writer]
+        elif "(query)" in doc.direction:
+            message, writers = (
+                "query",
+                ["agent-r0", "agent-r1"] if "exchange" in key else ["agent-r0"],
+            )
+        elif writer == "sim":
+            message, writers = "put", ["sim"]
+        else:
+            assert writer == "agent", doc
+            message, writers = "put", ["agent-r0"]
+        for who in identities:
+            assert allowed(acl, who, message, key) == (who in writers), (who, message, key)
+    for key in ("swarm/w/exchange/all", "swarm/w/exchange/cell/3/4"):
+        assert [w for w in identities if allowed(acl, w, "reply", key)] == ["agent-r0", "agent-r1"]
+    geometry = "swarm/w/robot/r0/sonar/geometry"
+    assert [w for w in identities if allowed(acl, w, "reply", geometry)] == ["sim"]
+
+
+def test_swarm_certs_rejects_a_bad_robot_name_in_one_line(tmp_path):
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "certs", str(tmp_path / "c"), "--robot", "r/0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2 and done.stderr.startswith("swarm: error:")
+    assert "Traceback" not in done.stderr and len(done.stderr.strip().splitlines()) == 1
