@@ -183,7 +183,7 @@ def test_a_killed_router_restarted_on_its_address_gets_everyone_back(procs):
     procs.start("router", "router", "--listen", ep)
     client = ["--zenoh-config", str(CLIENT), "--connect", ep, "--world-id", wid, "--robots", "2"]
     procs.start("sim", "sim", *client, "--observer", "test")
-    obs = Observer(ep, wid, mode="client", config=CLIENT)
+    obs = Observer(ep, wid, mode="client", config_file=CLIENT)
     try:
         for r in ("r0", "r1"):
             procs.start(r, "agent", "--robot", r, *client)
