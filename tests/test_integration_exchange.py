@@ -233,10 +233,18 @@ def test_a_hostile_peer_changes_nothing_and_is_counted_and_the_wire_is_anonymous
 
 
 def test_the_agent_code_never_reads_who_answered():
-    for path in ("agents/exchange.py", "agents/host.py", "swarm/bus.py", "swarm/inproc.py"):
-        source = (ROOT / path).read_text()
+    import inspect
+
+    from swarm.bus import ZenohBus
+    from swarm.inproc import InprocNetwork
+
+    sources = {path: (ROOT / path).read_text() for path in ("agents/exchange.py", "agents/host.py")}
+    # The transport's query path: what an asker gets back is (key, payload), nothing else.
+    sources["ZenohBus.query"] = inspect.getsource(ZenohBus.query)
+    sources["InprocNetwork._query"] = inspect.getsource(InprocNetwork._query)
+    for where, source in sources.items():
         for word in ("zid", "source_info", "replier_id", "source_id", "peer_id"):
-            assert word not in source, (path, word)
+            assert word not in source, (where, word)
 
 
 def test_an_agent_joining_mid_run_takes_part(procs, tmp_path):

@@ -51,6 +51,7 @@ log = logging.getLogger("swarm.bridge")
 
 PEER_STALE_S = 1.0  # another robot's pose older than this is not seen by the finder
 ENABLE_MOTORS_TIMEOUT_S = 5.0
+ENABLE_MOTORS_RETRY_S = 1.0  # between calls of enable_motors until the driver answers
 WAIT_LOG_PERIOD_S = 5.0
 
 
@@ -183,8 +184,8 @@ class Ros2Bridge:
             self.clock_pub = session.declare_publisher(self.keys.clock)
             declared += [self.world_pub, self.clock_pub]
             declared.append(session.liveliness().declare_token(self.keys.alive_sim))
-        if self.options.enable_motors and ros.enable_motors:
-            self._enable_motors(session, ros.enable_motors)
+        self.motors_enabled = not (self.options.enable_motors and ros.enable_motors)
+        self.next_enable = time.monotonic()
         log.info(
             "bridge for %s: %s driver on %s/*, world %s",
             rk.name,
@@ -198,13 +199,19 @@ class Ros2Bridge:
             self._finish()
         return 0
 
-    def _enable_motors(self, session: zenoh.Session, key: str) -> None:
+    def _enable_motors(self, session: zenoh.Session, key: str, now: float) -> None:
         """Call the driver's enable_motors service (a Zenoh queryable through
-        zenoh-bridge-ros2dds) without waiting for the answer."""
+        zenoh-bridge-ros2dds) without waiting for the answer; again every second until it
+        answers: the driver's service may not be known to our session yet."""
+        if self.motors_enabled or now < self.next_enable:
+            return
+        self.next_enable = now + ENABLE_MOTORS_RETRY_S
 
         def on_reply(reply: zenoh.Reply) -> None:
             if reply.ok is not None:
-                log.info("motors enabled (%s answered)", key)
+                if not self.motors_enabled:
+                    log.info("motors enabled (%s answered)", key)
+                self.motors_enabled = True
             else:
                 log.warning("%s failed: %s", key, reply.err.payload.to_string())
 
@@ -232,6 +239,8 @@ class Ros2Bridge:
             deadline += period
             if now - deadline > 10 * period:
                 deadline = now
+            if self.ros.enable_motors:
+                self._enable_motors(session, self.ros.enable_motors, now)
             self._watchdog(now)
             if not self.inputs.fresh(now, self.options.stale_s):
                 if self.clock_running:
