@@ -96,10 +96,14 @@ def _peak_mib(pid: int) -> tuple[str, float] | None:
         args = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
         return None
+    words = [a.decode(errors="replace") for a in args if a]
+    if len(words) < 4 or words[1] != "-m":
+        return None  # gone, or not one of ours
+    role = words[3] if words[2] == "swarm" else words[2]
+    if "--robot" in words[:-1]:
+        role += " " + words[words.index("--robot") + 1]
     for line in status.splitlines():
         if line.startswith("VmHWM:"):
-            words = [a.decode(errors="replace") for a in args if a]
-            role = " ".join(w for w in words[3:6] if not w.startswith("-"))[:40] or words[-1]
             return f"{role} [{pid}]", int(line.split()[1]) / 1024
     return None
 
