@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import signal
 import time
+from datetime import datetime
 from pathlib import Path
 
 from swarm.messages import Telemetry, decode
@@ -50,13 +51,23 @@ def test_a_killed_agent_is_not_waited_for_and_resumes_from_its_checkpoint(procs,
             path, lambda s: s["time"] >= 60 and s["updates"] > 0, "a checkpoint", obs
         )
         procs.procs["r0"].kill()
+        killed_at = time.time()
         procs.wait("r0")
-        killed_at = time.monotonic()
         obs.wait_for(lambda: "r0" not in obs.agents, "r0's token to go")
-        # The world goes on in lockstep without r0, driven by r1 alone.
+
+        # The simulator stops waiting for r0 within a second (its log says when)...
+        def gone_line() -> str | None:
+            lines = procs.log("sim").splitlines()
+            return next((line for line in lines if "agent for r0 is gone" in line), None)
+
+        obs.wait_for(lambda: gone_line() is not None, "the simulator to log r0's end")
+        gone = gone_line() or ""
+        stamp = datetime.strptime(gone[:23], "%Y-%m-%d %H:%M:%S,%f").timestamp()
+        print(f"the simulator stopped waiting {stamp - killed_at:.3f} s after the kill")
+        assert stamp - killed_at < 1.0
+        # ...and the world goes on in lockstep without r0, driven by r1 alone.
         t_gone = obs.sim_time("r1")
         obs.wait_for(lambda: obs.sim_time("r1") >= t_gone + 2.0, "the world to go on")
-        assert time.monotonic() - killed_at < 30.0
         # r0's robot is stopped by its watchdog: no longer commanded.
         obs.wait_for(lambda: not obs.status["r0"][-1].commanded, "r0 not commanded")
         at_kill = len(telemetry)
