@@ -197,3 +197,29 @@ def test_no_process_dies_every_drop_is_counted_and_the_learning_stays_sane(world
     info = log_info(log)
     assert info.issues == []
     assert info.counts[f"swarm/{WID}/robot/r0/cmd/vel"] > 120
+
+
+def test_coverage_guided_fuzzing_of_every_input_handler_finds_no_crash(tmp_path):
+    """atheris (libFuzzer) mutates valid samples of every kind into whatever breaks a
+    handler; tests/fuzz_inputs.py turns anything but a counted drop into a crash."""
+    pytest.importorskip("atheris", reason="atheris has no wheel for this platform")
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from tests.test_unit_messages import SAMPLES
+
+    corpus = tmp_path / "corpus"
+    corpus.mkdir()
+    for i, message in enumerate(SAMPLES.values()):
+        for choice in range(0, 256, 17):  # the fuzz target reads its choice from the bytes
+            (corpus / f"{i}-{choice}").write_bytes(bytes([choice]) + message.encode())
+    script = Path(__file__).with_name("fuzz_inputs.py")
+    done = subprocess.run(
+        [sys.executable, str(script), "-runs=15000", "-max_len=8192", str(corpus)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "Done 15000 runs" in done.stderr

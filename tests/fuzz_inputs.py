@@ -1,0 +1,77 @@
+"""Coverage-guided fuzzing (atheris) of what every process does with a received sample:
+the decoders, the simulator's command and batch handling, an agent host's sense frames
+and batches, and a hybrid agent's exchange queryable. Any exception but a counted drop
+is a crash, which libFuzzer reports with a non-zero exit code.
+
+python tests/fuzz_inputs.py -runs=20000   (tests/test_fuzz.py runs it)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+
+import atheris
+
+with atheris.instrument_imports():
+    from agents.behaviors import Sonars
+    from agents.core import AgentCore, agent_rng
+    from agents.exchange import KnowledgeExchange
+    from agents.host import AgentHost, AgentOptions, _Agent
+    from simulator.driver import SimDriver, SimOptions
+    from swarm.config import load_config
+    from swarm.drops import DropCounter
+    from swarm.inproc import InprocNetwork
+    from swarm.keys import WorldKeys
+    from swarm.messages import MESSAGE_TYPES, MessageError, decode
+    from swarm.transport import Inbound
+
+logging.disable(logging.CRITICAL)  # drops are logged: keep the fuzzer's output readable
+
+CFG = load_config("paper")
+KEYS = WorldKeys("fuzz")
+SIM = SimDriver(CFG, SimOptions("fuzz"))
+HOST = AgentHost(CFG, AgentOptions(("r0", "r1"), "hybrid", 1, "fuzz"))
+BUS = InprocNetwork().open("fuzz")
+for name in HOST.options.robots:
+    agent = HOST.agents[name] = _Agent(BUS, KEYS.robot(name), True)
+    exchange = KnowledgeExchange(
+        BUS,
+        KEYS,
+        KEYS.robot(name),
+        CFG,
+        lambda stream, n=name: agent_rng(1, n, stream),
+        DropCounter(logging.getLogger("fuzz")),
+        HOST.local,
+    )
+    geometry = SIM.engine.sonar_geometry()
+    agent.core = AgentCore(CFG, "hybrid", 1, name, Sonars.from_geometry(geometry), exchange)
+QUERY = HOST.agents["r0"].core.exchange._on_query_for(KEYS.exchange_all)
+TARGETS = (
+    lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r0").cmd_vel, data, True)),
+    lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r1").cmd_task, data, True)),
+    lambda data: SIM._handle(Inbound("batch", KEYS.cmd_batch("h"), data, True)),
+    lambda data: HOST._take_frame(KEYS.robot("r0").sense, data),
+    lambda data: HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True)),
+    QUERY,
+)
+KINDS = tuple(MESSAGE_TYPES.values())
+
+
+def one_input(data: bytes) -> None:
+    fdp = atheris.FuzzedDataProvider(data)
+    choice = fdp.ConsumeIntInRange(0, len(TARGETS) + len(KINDS) - 1)
+    payload = fdp.ConsumeBytes(fdp.remaining_bytes())
+    if choice < len(TARGETS):
+        TARGETS[choice](payload)
+    else:
+        with contextlib.suppress(MessageError):
+            decode(KINDS[choice - len(TARGETS)], payload)
+    for agent in HOST.agents.values():
+        agent.pending = None  # keep the state small between inputs
+
+
+if __name__ == "__main__":
+    atheris.Setup(sys.argv, one_input)
+    atheris.Fuzz()
