@@ -1,5 +1,11 @@
 """What a run measured: robot status, agent telemetry and events, joined per simulated
-second, and written as ``metrics.csv`` and ``summary.json``."""
+second, and written as ``metrics.csv`` and ``summary.json``.
+
+Rows go to ``metrics.csv`` as the run goes (:meth:`Metrics.flush`), once they are
+:data:`FLUSH_LAG_S` simulated seconds old, so that a run of hours keeps only a few
+minutes of samples in memory; by then every sample of that second has come (status and
+telemetry arrive on separate subscriptions, a little apart).
+"""
 
 from __future__ import annotations
 
@@ -11,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from swarm.messages import ExchangeEvent, RobotEvent, RobotStatus, Telemetry
+
+FLUSH_LAG_S = 120.0
 
 METRIC_COLUMNS = (
     "time",
@@ -38,10 +46,10 @@ METRIC_COLUMNS = (
 
 @dataclass
 class RobotRecord:
-    status: dict[int, RobotStatus] = field(default_factory=dict)  # by tick
-    telemetry: dict[int, Telemetry] = field(default_factory=dict)  # by tick, 1 Hz samples
-    decisions: list[Telemetry] = field(default_factory=list)
-    events: list[RobotEvent] = field(default_factory=list)
+    status: dict[int, RobotStatus] = field(default_factory=dict)  # by tick, not yet written
+    telemetry: dict[int, Telemetry] = field(default_factory=dict)  # by tick, not yet written
+    decisions: int = 0
+    lives: list[float] = field(default_factory=list)  # lengths of the lives that ended, s
     exchanges: list[ExchangeEvent] = field(default_factory=list)
     final_status: RobotStatus | None = None
     final_telemetry: Telemetry | None = None
@@ -50,10 +58,17 @@ class RobotRecord:
 class Metrics:
     """Collects a run's samples; the same seed in lockstep collects the same numbers."""
 
-    def __init__(self, names: tuple[str, ...], dt: float) -> None:
+    def __init__(self, names: tuple[str, ...], dt: float, csv_path: Path | None = None) -> None:
         self.names = names
         self.dt = dt
         self.robots: dict[str, RobotRecord] = {n: RobotRecord() for n in names}
+        self.csv_path = csv_path
+        self.rows_written = 0
+        self._csv: Any = None
+        self._writer: Any = None
+        self._written_upto = -1  # tick
+        self._kept: list[dict[str, Any]] = []  # rows, when there is no file to write
+        self._closed = False
 
     def _tick(self, t: float) -> int:
         return round(t / self.dt)
@@ -71,7 +86,7 @@ class Metrics:
         if rec is None:
             return
         if telemetry.decision:
-            rec.decisions.append(telemetry)
+            rec.decisions += 1
         if telemetry.final or telemetry.tick % round(1 / self.dt) == 0:
             rec.telemetry.setdefault(telemetry.tick, telemetry)
         if rec.final_telemetry is None or telemetry.time >= rec.final_telemetry.time:
@@ -84,8 +99,8 @@ class Metrics:
 
     def add_event(self, robot: str, event: RobotEvent) -> None:
         rec = self.robots.get(robot)
-        if rec is not None:
-            rec.events.append(event)
+        if rec is not None and event.event == "death":
+            rec.lives.append(event.lifetime)
 
     def complete(self, end_time: float, agents: set[str]) -> bool:
         """Every robot's status at ``end_time`` and the final telemetry of ``agents`` are in."""
@@ -110,12 +125,64 @@ class Metrics:
 
     # ---- tables --------------------------------------------------------------------------
 
+    def flush(self, lag_s: float = FLUSH_LAG_S) -> None:
+        """Write the rows of every second at least ``lag_s`` older than the newest status."""
+        newest = max((max(r.status) for r in self.robots.values() if r.status), default=-1)
+        upto = newest - round(lag_s / self.dt)
+        if upto > self._written_upto:
+            self._emit(self._rows(upto, last=None))
+            self._written_upto = upto
+
+    def close(self) -> None:
+        """Write what is left, the end of the world included, and close the file."""
+        if self._closed:
+            return
+        self._closed = True
+        self._emit(self._rows(None, last=self._last_tick()), header_only=True)
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
+
     def rows(self) -> list[dict[str, Any]]:
-        """One row per robot per simulated second, in time then robot order."""
+        """Every row, in time then robot order: read back from the file, or kept."""
+        if self.csv_path is None:
+            return list(self._kept)
+        with self.csv_path.open(newline="") as fh:
+            return list(csv.DictReader(fh))
+
+    def _emit(self, rows: list[dict[str, Any]], header_only: bool = False) -> None:
+        if self.csv_path is None:
+            self._kept += rows
+            return
+        if not rows and not header_only:
+            return
+        if self._csv is None:
+            self._csv = self.csv_path.open("w", newline="")
+            self._writer = csv.DictWriter(self._csv, fieldnames=METRIC_COLUMNS)
+            self._writer.writeheader()
+        self._writer.writerows(rows)
+        self._csv.flush()
+        self.rows_written += len(rows)
+
+    def _last_tick(self) -> int:
         per_second = round(1 / self.dt)
-        ticks = sorted({t for r in self.robots.values() for t in r.status if t % per_second == 0})
+        ticks = [t for r in self.robots.values() for t in r.status if t % per_second == 0]
+        return max(ticks, default=-1)
+
+    def _rows(self, upto: int | None, last: int | None) -> list[dict[str, Any]]:
+        """The rows of the seconds up to tick ``upto`` (None: all), taken out of memory;
+        ``last`` is the end of the world's tick, whose telemetry may be the agent's final
+        sample."""
+        per_second = round(1 / self.dt)
+        ticks = sorted(
+            {
+                t
+                for r in self.robots.values()
+                for t in r.status
+                if t % per_second == 0 and (upto is None or t <= upto)
+            }
+        )
         out = []
-        last = ticks[-1] if ticks else -1
         for tick in ticks:
             for name in self.names:
                 rec = self.robots[name]
@@ -151,13 +218,17 @@ class Metrics:
                         "commanded": int(st.commanded),
                     }
                 )
+        for rec in self.robots.values():  # what is written (or too late to be) goes
+            for table in (rec.status, rec.telemetry):
+                for t in [t for t in table if upto is None or t <= upto]:
+                    del table[t]
         return out
 
     def robot_summary(self, name: str) -> dict[str, Any]:
         rec = self.robots[name]
         st = rec.final_status
         tel = rec.final_telemetry
-        lives = [e.lifetime for e in rec.events if e.event == "death"]
+        lives = list(rec.lives)
         if st is not None:
             lives.append(st.lifetime)  # the life still running at the end, censored
         return {
@@ -167,7 +238,7 @@ class Metrics:
             "mean_lifetime_s": round(sum(lives) / len(lives), 6) if lives else 0.0,
             "thresholds": list(tel.thresholds) if tel else None,
             "final_levels": list(st.levels) if st else None,
-            "decisions": len(rec.decisions),
+            "decisions": rec.decisions,
             "q_updates": tel.updates if tel else 0,
             "exchanges": {
                 role: sum(1 for e in rec.exchanges if e.role == role and e.peers > 0)

@@ -37,7 +37,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.metrics import Metrics, write_exchanges_csv, write_metrics_csv, write_summary
+from swarm.metrics import Metrics, write_exchanges_csv, write_summary
 from swarm.progress import RunProgress
 from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint
 
@@ -100,7 +100,7 @@ class SwarmRun:
         self.options = options
         self.keys = WorldKeys(options.world_id)
         self.names = cfg.world.names()
-        self.metrics = Metrics(self.names, cfg.world.dt)
+        self.metrics = Metrics(self.names, cfg.world.dt, options.out / "metrics.csv")
         self.inbox = Inbox()
         self.drops = DropCounter(log)
         self.children: list[Part] = []
@@ -338,6 +338,7 @@ class SwarmRun:
             if progress is not None:
                 progress.update(self.metrics)
             if self.metrics.sim_time >= next_report:
+                self.metrics.flush()  # rows to the file: memory stays flat however long
                 log.info("simulated %.0f s", self.metrics.sim_time)
                 next_report += REPORT_EVERY_S
         self._collect_the_end()
@@ -441,8 +442,8 @@ class SwarmRun:
             "dropped_samples": self.drops.as_dict(),
             "config": config_to_dict(self.cfg),
         }
-        rows = self.metrics.rows()
-        write_metrics_csv(o.out / "metrics.csv", rows)
+        self.metrics.close()
+        rows = self.metrics.rows() if o.plots else []
         if o.mode == "hybrid":
             write_exchanges_csv(o.out / "exchanges.csv", self.metrics.exchange_rows())
         write_summary(o.out / "summary.json", summary)
