@@ -48,6 +48,9 @@ SNAPSHOTS_KEPT = 50  # ticks of history a peer can answer from
 # move in a tick, so that the cell it stands in at the next tick is declared before the
 # tick begins, and an asker in range always finds it.
 CELL_MARGIN = 0.25
+# A peer fuses an asker's offer at its next tick boundary. One that waited longer (the
+# peer got no frames for a while: a cut network) is dropped: the two may have parted.
+OFFER_MAX_AGE_TICKS = 2
 
 
 class LocalPeers:
@@ -96,7 +99,7 @@ class KnowledgeExchange:
         self.local.members.append(self)
         self.lock = threading.Condition()
         self.snapshots: OrderedDict[int, Snapshot] = OrderedDict()
-        self.pending: list[Offer] = []
+        self.pending: list[tuple[int, Offer]] = []  # (the asker's tick, its offer)
         self.answered: set[tuple[int, bytes]] = set()
         self.death_pending = False
         self.cells: dict[tuple[int, int], Any] = {}  # cell -> its queryable
@@ -110,7 +113,11 @@ class KnowledgeExchange:
     def on_frame(self, core: AgentCore, frame: SenseFrame) -> None:
         """At the tick boundary: fuse the offers that askers left during the last tick."""
         with self.lock:
-            offers, self.pending = order_offers(self.pending), []
+            pending, self.pending = self.pending, []
+        fresh = [offer for tick, offer in pending if tick >= frame.tick - OFFER_MAX_AGE_TICKS]
+        for _ in range(len(pending) - len(fresh)):
+            self.drops.drop("stale exchange offer", "exchange", "held up longer than its range")
+        offers = order_offers(fresh)
         for offer in offers:
             self._fuse(core, frame, "peer", [offer], dropped=0)
 
@@ -274,12 +281,15 @@ class KnowledgeExchange:
             if not self.snapshots or self.closed:
                 return None
             snap = self.snapshots.get(asked.tick) or self.snapshots[max(self.snapshots)]
+            if abs(snap.tick - asked.tick) > OFFER_MAX_AGE_TICKS:
+                return None  # no state of about that tick (we were cut off): where were we?
             if asked.scope == "range":
                 if math.hypot(asked.x - snap.x, asked.y - snap.y) > self.cfg.radius:
                     return None
                 # A peer in range fuses the asker's offer too (not after a death: D = A
                 # changes only the newcomer).
-                self.pending.append(Offer((asked.thresholds[0], asked.thresholds[1]), asked.expert))
+                offer = Offer((asked.thresholds[0], asked.thresholds[1]), asked.expert)
+                self.pending.append((asked.tick, offer))
         return ExchangeAnswer(asked.tick, snap.thresholds, snap.expert)
 
     def undeclare(self) -> None:
