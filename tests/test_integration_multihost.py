@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from agents.exchange import OFFER_MAX_AGE_TICKS
 from swarm.config import load_config
 from tests.netns import HostProcesses, Lan, RelayObserver, cannot_make_namespaces
 from tests.procs import Observer, ProcessGroup, new_endpoint
@@ -209,6 +210,12 @@ def test_a_hybrid_world_across_three_hosts_survives_a_pulled_cable(
                 continue  # a death's exchange asks everyone (D = A), by design
             near = in_range(poses, robot, e.tick, radius + SLACK_M)
             assert near is not None, (robot, e.tick)
+            if e.role == "peer":
+                # A peer fuses at its next tick boundaries what was asked a tick or two
+                # before, when the asker stood where it asked from (it may have died and
+                # restarted elsewhere since): the range held at one of those ticks.
+                for back in range(1, OFFER_MAX_AGE_TICKS + 2):
+                    near |= in_range(poses, robot, e.tick - back, radius + SLACK_M) or set()
             assert e.peers <= len(near), (robot, e, near)
             tight = in_range(poses, robot, e.tick, radius - SLACK_M) or set()
             if e.role == "asker" and tight and all(host_of[n] != host_of[robot] for n in near):
