@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from agents.learning import ACTIONS, N_STATES
+from swarm.files import write_atomic
 
 if TYPE_CHECKING:
     from agents.core import AgentCore
@@ -77,19 +78,7 @@ def snapshot(core: AgentCore, robot: str, world_id: str, time: float) -> dict[st
 
 def save(path: Path, state: dict[str, Any]) -> None:
     """Write ``state`` to ``path`` atomically (temp file, fsync, rename, fsync folder)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w") as fh:
-        json.dump(state, fh)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    folder = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)
-    finally:
-        os.close(folder)
+    write_atomic(path, json.dumps(state).encode())
 
 
 def _table(value: Any, name: str, kind: type) -> list[list]:

@@ -13,13 +13,13 @@ user can write, as any state directory of a service.
 from __future__ import annotations
 
 import json
-import os
 import pickle
 from pathlib import Path
 from typing import Any
 
 from simulator.engine import Engine
 from swarm.config import WorldConfig, config_to_dict
+from swarm.files import write_atomic
 
 MAGIC = "zenoh-swarm world checkpoint"
 SCHEMA = 1
@@ -38,20 +38,7 @@ def save_engine(engine: Engine, path: Path, seed: int) -> None:
         "world": config_to_dict(engine.cfg),
     }
     body = pickle.dumps(engine.state(), protocol=pickle.HIGHEST_PROTOCOL)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("wb") as fh:
-        fh.write(json.dumps(header).encode() + b"\n")
-        fh.write(body)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
-    folder = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(folder)
-    finally:
-        os.close(folder)
+    write_atomic(path, json.dumps(header).encode() + b"\n" + body)
 
 
 def load_engine(path: Path, cfg: WorldConfig, seed: int) -> Engine:
