@@ -139,7 +139,8 @@ class Engine:
     def state(self) -> dict[str, Any]:
         """Everything the world is, as picklable data (pymunk spaces pickle)."""
         state = dict(self.__dict__)
-        state.pop("_batch")  # a native buffer, made again on restore
+        state.pop("_batch")  # native buffers, made again on restore
+        state.pop("_batch_out")
         state["_observation"] = None
         return state
 
@@ -200,7 +201,10 @@ class Engine:
         row = {int(b): k for k, b in enumerate(np.frombuffer(ids.int_buf(), dtype=np.int64))}
         self._body_rows = np.array([row[b.id] for b in self.bodies], dtype=np.intp)
         self._control_rows = np.array([row[c.id] for c in self.controls], dtype=np.intp)
+        # Made once and reused: each pymunk.batch.Buffer that is dropped leaks about 160
+        # bytes (pymunk 7), which was +28% of the simulator's memory over a 4-hour soak.
         self._batch = pymunk.batch.Buffer()
+        self._batch_out = pymunk.batch.Buffer()
 
     def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
         """A random free pose: clear of walls, stations, the task area and other robots."""
@@ -259,7 +263,8 @@ class Engine:
         state[rows, 1] = v * np.cos(a)
         state[rows, 2] = v * np.sin(a)
         state[rows, 3] = w
-        out = pymunk.batch.Buffer()
+        out = self._batch_out
+        out.clear()
         out.set_float_buf(np.ascontiguousarray(state[:, 1:]).tobytes())
         pymunk.batch.set_space_bodies(self.space, _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY, out)
 

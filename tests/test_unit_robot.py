@@ -283,3 +283,26 @@ def test_drive_and_turn_follows_an_arc():
     yaw = yaws[-1]
     to_centre = np.array([cx, cy]) - p[-1]
     assert to_centre @ np.array([-math.sin(yaw), math.cos(yaw)]) > 0.95
+
+
+def test_stepping_makes_no_native_buffers(monkeypatch):
+    """Each pymunk.batch.Buffer that is dropped leaks native memory (pymunk 7): the
+    engine makes its buffers once, so that a long run's memory stays flat (the soak
+    measured +28 % over four hours before)."""
+    import pymunk.batch
+
+    engine = Engine(load_config("paper", robots=3).world, 1)
+    made = []
+    real = pymunk.batch.Buffer
+
+    def counting_buffer(*args, **kwargs):
+        made.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pymunk.batch, "Buffer", counting_buffer)
+    everyone = np.arange(3)
+    for _ in range(20):
+        engine.sense_arrays()
+        engine.commands(everyone, np.full(3, 0.3), np.full(3, 0.5))
+        engine.step()
+    assert made == []
