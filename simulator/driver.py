@@ -23,6 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
 from swarm.bus import Bus, Publisher, ZenohBus
@@ -270,18 +272,22 @@ class SimDriver(StopOnSignal):
             self.drops.drop("invalid", item.key, str(exc))
             return ()
         index = self.engine.index
-        answered = []
-        for name, v, w, task in zip(batch.robots, batch.v, batch.w, batch.task):
+        rows, v, w = [], [], []
+        for name, vi, wi, task in zip(batch.robots, batch.v, batch.w, batch.task):
             i = index.get(name)
             if i is None:
                 self.drops.drop("unknown robot", item.key, f"no robot {name!r} in this world")
                 continue
             if task >= 0:
                 self.engine.set_actuator(i, task == 1)
-            self.engine.command(i, v, w)
-            if batch.tick == self.engine.tick:
-                answered.append(name)
-        return tuple(answered)
+            rows.append(i)
+            v.append(vi)
+            w.append(wi)
+        if rows:
+            self.engine.commands(np.array(rows, dtype=np.intp), np.array(v), np.array(w))
+        if batch.tick != self.engine.tick:
+            return ()
+        return tuple(self.engine.names[i] for i in rows)
 
     def _on_command(self, item: Inbound) -> str | None:
         name = self.keys.robot_of(item.key)
@@ -320,7 +326,7 @@ class SimDriver(StopOnSignal):
                 e.tick, e.time, self.drops.total, tuple(counts), tuple(counts.values())
             )
             self.health_pub.put(health.encode())
-        frames = []
+        frames = e.encoded_frames()
         for i, face in enumerate(self.faces):
             if status_due:
                 face.status.put(e.status(i).encode())
@@ -335,10 +341,8 @@ class SimDriver(StopOnSignal):
                 streams["power"].put(e.power(i).encode())
             if streams["task_state"].matching:
                 streams["task_state"].put(e.task_state(i).encode())
-            frame = e.sense(i).encode()
-            frames.append(frame)
             if face.sense.matching:
-                face.sense.put(frame)
+                face.sense.put(frames[i])
         batch = SenseBatch(e.tick, e.time, e.names, tuple(frames)).encode()
         if self.batch_pub.matching:
             self.batch_pub.put(batch)

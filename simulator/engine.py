@@ -41,6 +41,7 @@ from swarm.messages import (
     SonarPose,
     SonarScan,
     TaskState,
+    encode_sense_frame,
 )
 from swarm.pioneer import sonar_poses
 
@@ -290,8 +291,8 @@ class Engine:
     def commands(self, indices: np.ndarray, v: np.ndarray, w: np.ndarray) -> None:
         """Velocity commands for several robots at once, as :meth:`command` gives each."""
         m = self.model
-        self.target[indices, 0] = np.clip(v, -m.max_v, m.max_v)
-        self.target[indices, 1] = np.clip(w, -m.max_w, m.max_w)
+        self.target[indices, 0] = np.minimum(np.maximum(v, -m.max_v), m.max_v)
+        self.target[indices, 1] = np.minimum(np.maximum(w, -m.max_w), m.max_w)
         self.last_command[indices] = self.time
 
     def set_actuator(self, index: int, on: bool) -> None:
@@ -372,7 +373,12 @@ class Engine:
         seen_rb = arrays["robots_seen"]
         found = np.column_stack([seen_rb[1], seen_rb[2]]).tolist()
         bounds = np.searchsorted(seen_rb[0], np.arange(len(self.names) + 1)).tolist()
+        m = self.model
+        half_fov = math.radians(m.fiducial_fov_deg) / 2 + 1e-9
+        rng, bearing = arrays["range"], arrays["bearing"]
+        seen = (rng <= m.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
         obs = {
+            "markers_seen": seen.tolist(),
             "sonar": arrays["sonar"].tolist(),
             "range": arrays["range"].tolist(),
             "bearing": arrays["bearing"].tolist(),
@@ -445,16 +451,20 @@ class Engine:
         return SonarScan(self.time, tuple(self.observe()["sonar"][i]))
 
     def fiducials(self, i: int) -> Fiducials:
-        obs = self.observe()
-        reach = self.model.fiducial_range
-        half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
-        found = []
-        ranges, bearings = obs["range"][i], obs["bearing"][i]
-        for marker, r, b in zip(self.arena.markers, ranges, bearings):
-            if r <= reach and -half_fov <= b <= half_fov:
-                found.append(Fiducial(marker.kind, marker.id, r, b))
-        found += [Fiducial("robot", -1, r, b) for r, b in obs["robots"][i]]
+        found = [Fiducial(*d) for d in self._detections(self.observe(), i)]
         return Fiducials(self.time, tuple(found))
+
+    def _detections(self, obs: dict[str, list], i: int) -> list[tuple[str, int, float, float]]:
+        """Robot i's fiducial detections (kind, id, range, bearing): markers, then robots."""
+        found = [
+            (marker.kind, marker.id, r, b)
+            for marker, r, b, seen in zip(
+                self.arena.markers, obs["range"][i], obs["bearing"][i], obs["markers_seen"][i]
+            )
+            if seen
+        ]
+        found += [("robot", -1, r, b) for r, b in obs["robots"][i]]
+        return found
 
     def _robot_detections(
         self, i: np.ndarray, rng: np.ndarray, bearing: np.ndarray
@@ -487,6 +497,30 @@ class Engine:
             life.lifetime,
             life.deaths,
         )
+
+    def encoded_frames(self) -> list[bytes]:
+        """Every robot's encoded :meth:`sense` frame, built straight from the readings."""
+        obs = self.observe()
+        tick, t = self.tick, self.time
+        frames = []
+        for i, life in enumerate(self.lives):
+            in_area = obs["in_task"][i]
+            frames.append(
+                encode_sense_frame(
+                    tick,
+                    t,
+                    obs["pose"][i],
+                    obs["motor"][i],
+                    obs["sonar"][i],
+                    self._detections(obs, i),
+                    obs["levels"][i],
+                    obs["refilling"][i],
+                    (in_area, in_area and obs["actuator"][i], life.points),
+                    life.lifetime,
+                    life.deaths,
+                )
+            )
+        return frames
 
     def status(self, i: int) -> RobotStatus:
         life = self.lives[i]

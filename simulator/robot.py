@@ -30,6 +30,8 @@ def motor_step(
     watchdog period is braked to a stop, as the Pioneer's firmware does.
     """
     stale = (now - last_command) > model.watchdog_s + 1e-9
-    goal = np.where(stale[:, None], 0.0, target)
+    change = target - current
+    change[stale] = 0.0 - current[stale]  # brake to a stop (0.0 - x: the same zeros)
+    # np.minimum/np.maximum rather than np.clip: the same numbers, a fifth of the cost
     limits = np.array([model.accel_v * dt, model.accel_w * dt])
-    return current + np.clip(goal - current, -limits, limits)
+    return current + np.minimum(np.maximum(change, -limits), limits)

@@ -11,6 +11,7 @@ half-valid message.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
@@ -484,6 +485,60 @@ class SenseFrame(Message):
     task: TaskState
     lifetime: float
     deaths: int
+
+
+def encode_sense_frame(
+    tick: int,
+    time: float,
+    pose: Sequence[float],
+    motor: Sequence[float],
+    ranges: Sequence[float],
+    detections: Sequence[tuple[str, int, float, float]],
+    levels: Sequence[float],
+    refilling: Sequence[bool],
+    task: tuple[bool, bool, float],
+    lifetime: float,
+    deaths: int,
+) -> bytes:
+    """The bytes of ``SenseFrame(...).encode()``, built without the nested messages.
+
+    The simulator encodes a frame for every robot at every tick, and building six
+    dataclasses per frame cost more than packing it. ``pose`` is (x, y, yaw), ``motor``
+    (v, w), ``detections`` (kind, id, range, bearing), ``task`` (in_area, working,
+    points); plain Python numbers. tests/test_unit_messages.py checks that the bytes equal
+    the message's own encoding, field order included.
+    """
+    x, y, yaw = pose
+    v, w = motor
+    in_area, working, points = task
+    return _packb(
+        {
+            "tick": tick,
+            "time": time,
+            "odom": {"time": time, "x": x, "y": y, "yaw": yaw, "v": v, "w": w},
+            "sonar": {"time": time, "ranges": ranges},
+            "fiducials": {
+                "time": time,
+                "detections": [
+                    {"kind": k, "id": i, "range": r, "bearing": b} for k, i, r, b in detections
+                ],
+            },
+            "power": {
+                "time": time,
+                "resources": RESOURCE_TYPES,
+                "levels": levels,
+                "refilling": refilling,
+            },
+            "task": {"time": time, "in_area": in_area, "working": working, "points": points},
+            "lifetime": lifetime,
+            "deaths": deaths,
+            "_v": SCHEMA_VERSION,
+            "_t": SenseFrame.KIND,
+        }
+    )
+
+
+_packb = msgpack.Packer(use_bin_type=True, autoreset=True).pack
 
 
 @message

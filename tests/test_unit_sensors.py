@@ -347,3 +347,32 @@ def test_culled_sensing_reads_exactly_what_testing_every_pair_reads(monkeypatch)
         assert np.array_equal(a[key], b[key]), key
     for x, y in zip(a["robots_seen"], b["robots_seen"]):
         assert np.array_equal(x, y)
+
+
+@pytest.mark.parametrize("robots", [1, 3, 20])
+def test_encoded_frames_are_the_sense_frames_encoded(robots):
+    """The simulator sends frames packed straight from the readings: byte for byte the
+    frames the messages would encode, in every kind of state (markers and robots in
+    view, deaths, restarts, actuators on)."""
+    from swarm.messages import SenseFrame, decode
+
+    cfg = load_config("paper", robots=robots)
+    engine = Engine(cfg.world, 3)
+    rng = np.random.default_rng(3)
+    everyone = np.arange(robots)
+    seen_robot = seen_marker = 0
+    for k in range(300):
+        if k == 100:
+            engine.resources.levels[:] = 0.001  # every robot dies and restarts
+        engine.commands(everyone, rng.uniform(-0.2, 0.5, robots), rng.uniform(-1, 1, robots))
+        for i in range(robots):
+            engine.set_actuator(i, bool(rng.integers(2)))
+        engine.step()
+        frames = engine.encoded_frames()
+        assert frames == [engine.sense(i).encode() for i in range(robots)]
+        kinds = [d.kind for f in frames for d in decode(SenseFrame, f).fiducials.detections]
+        seen_robot += kinds.count("robot")
+        seen_marker += len(kinds) - kinds.count("robot")
+    assert seen_marker > 0
+    assert seen_robot > 0 or robots == 1
+    assert all(life.deaths >= 1 for life in engine.lives)
