@@ -20,7 +20,9 @@ checkpoint or afresh).
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,8 +30,9 @@ from typing import Any
 
 from agents import checkpoint
 from agents.behaviors import Sonars
-from agents.core import AgentCore, agent_rng
+from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
+from agents.scheduler import HostScheduler
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
@@ -52,6 +55,9 @@ WAIT_LOG_PERIOD_S = 5.0
 # A host waits for the frames of all its robots before it answers any; if some never
 # come (a broken subscription), it answers the others after this long, and says so.
 INCOMPLETE_TICK_S = 2.0
+# A host driven by the in-process scheduler looks this often whether it must take a turn
+# itself (the simulator is gone, or has ended).
+DRIVEN_CHECK_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -91,7 +97,9 @@ class _Agent:
 
 
 class AgentHost(StopOnSignal):
-    def __init__(self, cfg: SwarmConfig, options: AgentOptions) -> None:
+    def __init__(
+        self, cfg: SwarmConfig, options: AgentOptions, scheduler: HostScheduler | None = None
+    ) -> None:
         if not options.robots:
             raise ValueError("an agent host needs at least one robot")
         if len(set(options.robots)) != len(options.robots):
@@ -112,6 +120,15 @@ class AgentHost(StopOnSignal):
         self.sim_gone = False
         self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
         self.last_world_state: tuple[int, float] | None = None
+        self.ended = False  # the world said it ended
+        self._waiting_since: float | None = None  # first frame of an incomplete tick
+        # In process: the scheduler that runs this host's ticks in the simulator's thread.
+        self.scheduler = scheduler
+        self._wake = threading.Event()
+
+    def request_stop(self, *_: Any) -> None:
+        super().request_stop()
+        self._wake.set()
 
     @property
     def cores(self) -> dict[str, AgentCore]:
@@ -149,8 +166,12 @@ class AgentHost(StopOnSignal):
         geometries = self._join(bus)
         if geometries is None:
             return 0
-        for name, geometry in geometries.items():
-            self._start_agent(bus, self.agents[name], geometry, declared)
+        scheduler = self.scheduler
+        with scheduler.lock if scheduler is not None else contextlib.nullcontext():
+            for name, geometry in geometries.items():
+                self._start_agent(bus, self.agents[name], geometry, declared)
+            if scheduler is not None:
+                scheduler.attach(self)  # before the simulator can see a frame answered
         log.info(
             "%s for %s %s live (mode %s, seed %d%s)",
             "agent" if len(self.agents) == 1 else f"{len(self.agents)} agents",
@@ -160,7 +181,7 @@ class AgentHost(StopOnSignal):
             self.options.seed,
             ", batched" if self.batch else "",
         )
-        end = self._loop()
+        end = self._loop() if scheduler is None else self._driven(scheduler)
         if self.skipped_frames or self.drops.total:
             log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
         for agent in self.agents.values():
@@ -272,38 +293,63 @@ class AgentHost(StopOnSignal):
 
     def _loop(self) -> tuple[int, float] | None:
         """Answer ticks until the world ends or a stop; return the end's (tick, time)."""
-        waiting_since: float | None = None
-        while not self.stop_requested:
-            timeout = None if waiting_since is None else INCOMPLETE_TICK_S
+        while not (self.stop_requested or self.ended):
+            timeout = None if self._waiting_since is None else INCOMPLETE_TICK_S
             first = self.inbox.get(timeout=timeout)
-            items = [first, *self.inbox.drain()] if first is not None else []
-            for item in items:
-                if item.tag == "sense":
-                    self._take_frame(item.key, item.payload)
-                elif item.tag == "batch":
-                    self._take_batch(item)
-                elif item.tag == "world" and self._world_ended(item.payload):
-                    log.info("world %s ended; %s exits", self.keys.world, self.host_name)
-                    self.stop_requested = True
-                    return self.last_world_state
-                elif item.tag == "sim":
-                    self._on_sim_token(item.alive)
-            if self.stop_requested:
-                break
-            pending = [a for a in self.agents.values() if a.pending is not None]
-            if not pending:
-                waiting_since = None
-            elif len(pending) == len(self.agents):
-                self._answer(pending)
-                waiting_since = None
-            elif waiting_since is None:
-                waiting_since = time.monotonic()
-            elif time.monotonic() - waiting_since >= INCOMPLETE_TICK_S:
-                missing = [a.name for a in self.agents.values() if a.pending is None]
-                log.warning("no frames for %s; answering the others", ", ".join(missing))
-                self._answer(pending)
-                waiting_since = None
-        return None
+            self._take([first, *self.inbox.drain()] if first is not None else [])
+            agents = self.due()
+            if agents:
+                self.finish_tick(self.share_tick(agents))
+        return self.last_world_state if self.ended else None
+
+    def _driven(self, scheduler: HostScheduler) -> tuple[int, float] | None:
+        """In process: the simulator's thread runs this host's ticks (the scheduler);
+        this thread only waits for the end, and takes a turn if nobody else does."""
+        try:
+            scheduler.pump(wait=False)
+            while not (self.stop_requested or self.ended):
+                if not self._wake.wait(DRIVEN_CHECK_S):
+                    scheduler.pump(wait=False)
+        finally:
+            scheduler.detach(self)
+        return self.last_world_state if self.ended else None
+
+    def take_queued(self) -> None:
+        """Take what the inbox holds now, without waiting."""
+        self._take(self.inbox.drain())
+
+    def _take(self, items: list[Inbound]) -> None:
+        for item in items:
+            if self.ended:
+                return
+            if item.tag == "sense":
+                self._take_frame(item.key, item.payload)
+            elif item.tag == "batch":
+                self._take_batch(item)
+            elif item.tag == "world" and self._world_ended(item.payload):
+                log.info("world %s ended; %s exits", self.keys.world, self.host_name)
+                self.ended = True
+                self._wake.set()
+            elif item.tag == "sim":
+                self._on_sim_token(item.alive)
+
+    def due(self) -> list[_Agent]:
+        """The agents to answer now: all of them once every hosted robot's frame is in;
+        those with frames if the others' have not come for INCOMPLETE_TICK_S."""
+        if self.stop_requested or self.ended:
+            return []
+        pending = [a for a in self.agents.values() if a.pending is not None]
+        if not pending or len(pending) == len(self.agents):
+            self._waiting_since = None
+            return pending
+        if self._waiting_since is None:
+            self._waiting_since = time.monotonic()
+        elif time.monotonic() - self._waiting_since >= INCOMPLETE_TICK_S:
+            missing = [a.name for a in self.agents.values() if a.pending is None]
+            log.warning("no frames for %s; answering the others", ", ".join(missing))
+            self._waiting_since = None
+            return pending
+        return []
 
     def _on_sim_token(self, alive: bool) -> None:
         """A simulator that vanishes without ending its world crashed: the agents stay,
@@ -368,17 +414,22 @@ class AgentHost(StopOnSignal):
             if pub is not None and payload:
                 pub.put(payload)
 
-    def _answer(self, agents: list[_Agent]) -> None:
-        """Answer one tick of these agents: each answers its frame and shares its state,
-        then each asks its peers if it is time, then the commands go out. In lockstep the
-        world cannot step past this tick until every exchange of the tick is over, which
-        keeps the exchange deterministic."""
+    def share_tick(self, agents: list[_Agent]) -> list[tuple[_Agent, SenseFrame, AgentOutput]]:
+        """The first half of a tick: each agent answers its frame and shares its state.
+
+        Then :meth:`finish_tick`: each asks its peers if it is time, then the commands go
+        out. In lockstep the world cannot step past this tick until every exchange of the
+        tick is over, which keeps the exchange deterministic. In process, the scheduler
+        runs the first half of every host before the second half of any."""
         answers = []
         for agent in agents:
             core, frame = agent.core, agent.pending
             assert core is not None and frame is not None
             answers.append((agent, frame, core.on_sense(frame)))
             core.exchange.share(core, frame)
+        return answers
+
+    def finish_tick(self, answers: list[tuple[_Agent, SenseFrame, AgentOutput]]) -> None:
         for agent, frame, _ in answers:
             assert agent.core is not None
             agent.core.exchange.ask(agent.core, frame)

@@ -149,6 +149,7 @@ class SimDriver(StopOnSignal):
             self._publish_status()
             self._save_checkpoint()
             self._world_state("ended")
+            self.inbox.idle()  # in process: agent hosts driven by this thread see the end
             log.info(
                 "world %s ended at t=%.1f s (tick %d); drops: %s",
                 self.keys.world,

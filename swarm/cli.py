@@ -342,15 +342,20 @@ def inproc_parts(
 ) -> Any:
     """How ``swarm run --transport inproc`` makes its simulator and agent hosts."""
     from agents.host import AgentHost, AgentOptions
+    from agents.scheduler import HostScheduler
     from simulator.driver import SimDriver, SimOptions
     from swarm.run import InprocParts
 
+    scheduler = HostScheduler()  # the hosts' ticks run in the simulator's thread
+
     def sim(observers: tuple[str, ...]) -> SimDriver:
         options = SimOptions(world_id, seed, duration, rtf, observers=observers)
-        return SimDriver(cfg, options)
+        driver = SimDriver(cfg, options)
+        driver.inbox.on_idle = scheduler.pump
+        return driver
 
     def host(robots: tuple[str, ...]) -> AgentHost:
-        return AgentHost(cfg, AgentOptions(robots, mode, seed, world_id))
+        return AgentHost(cfg, AgentOptions(robots, mode, seed, world_id), scheduler)
 
     return InprocParts(sim, host)
 

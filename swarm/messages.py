@@ -170,7 +170,10 @@ def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
         elif kind is bool:
             lines += [f"    if type(a{i}) is not bool:", f"        _bool(a{i}, {where})"]
         elif kind is str:
-            lines += [f"    _str(a{i}, {where})"]
+            lines += [
+                f"    if type(a{i}) is not str or len(a{i}) > 256:",
+                f"        _str(a{i}, {where})",
+            ]
         elif get_origin(kind) is tuple and get_args(kind)[0] is float:
             lines += [f"    a{i} = _floats(a{i}, {where})"]
         elif (
@@ -368,7 +371,7 @@ class SonarScan(Message):
     ranges: tuple[float, ...]  # m, one per sonar in geometry order; max range = no echo
 
     def check(self) -> None:
-        _require(all(r >= 0.0 for r in self.ranges), "sonar: negative range")
+        _require(min(self.ranges, default=0.0) >= 0.0, "sonar: negative range")
 
 
 @message
@@ -399,7 +402,8 @@ class Fiducial(Message):
     bearing: float  # rad, in the robot frame
 
     def check(self) -> None:
-        _require(self.range >= 0.0, "fiducial: negative range")
+        if self.range < 0.0:
+            raise MessageError("fiducial: negative range")
 
 
 @message
@@ -424,7 +428,8 @@ class Power(Message):
             len(self.levels) == len(self.resources) == len(self.refilling) == len(RESOURCE_TYPES),
             f"power: expected one level and one refilling flag for each of {RESOURCE_TYPES}",
         )
-        _require(all(0.0 <= x <= 1.0 for x in self.levels), "power: level outside [0, 1]")
+        levels = self.levels
+        _require(min(levels) >= 0.0 and max(levels) <= 1.0, "power: level outside [0, 1]")
 
 
 @message

@@ -159,6 +159,9 @@ class Inbox:
 
     def __init__(self) -> None:
         self._queue: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
+        # In process, the parts that feed this inbox may run in its owner's thread: this
+        # is called before the owner waits on an empty inbox (see agents/scheduler.py).
+        self.on_idle: Callable[[], None] | None = None
 
     def callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
         put = self._queue.put
@@ -186,7 +189,14 @@ class Inbox:
             except queue.Empty:
                 return items
 
+    def idle(self) -> None:
+        """Let the parts run that wait for this inbox's owner (nothing over Zenoh)."""
+        if self.on_idle is not None:
+            self.on_idle()
+
     def get(self, timeout: float | None = None) -> Inbound | None:
+        if self.on_idle is not None and self._queue.empty():
+            self.on_idle()
         try:
             return self._queue.get(timeout=timeout)
         except queue.Empty:
