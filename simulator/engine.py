@@ -53,6 +53,10 @@ RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
 WALL_CLEARANCE = 0.35
 CORNER_RADIUS = 0.08  # a spawn point keeps this far from the walls
 _FIELDS = pymunk.batch.BodyFields
+# The field sets of the batch calls, combined once (an enum "|" costs a call per step).
+_ANGLE_AND_VELOCITIES = _FIELDS.ANGLE | _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY
+_VELOCITIES = _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY
+_POSE = _FIELDS.ANGLE | _FIELDS.POSITION
 # Up to this many robots every ray is tested against every body at once: cheaper than
 # finding the neighbours first. Both give the same readings.
 DENSE_MAX = 16
@@ -257,7 +261,7 @@ class Engine:
     def _drive_controls(self) -> None:
         """Each control body moves at the robot's wheel speeds along the body's heading;
         every other body keeps its velocity (the batch setter writes all of them)."""
-        state = self._space_state(_FIELDS.ANGLE | _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY, 4)
+        state = self._space_state(_ANGLE_AND_VELOCITIES, 4)
         a = state[self._body_rows, 0]
         v, w = self.motor[:, 0], self.motor[:, 1]
         rows = self._control_rows
@@ -267,10 +271,10 @@ class Engine:
         out = self._batch_out
         out.clear()
         out.set_float_buf(np.ascontiguousarray(state[:, 1:]).tobytes())
-        pymunk.batch.set_space_bodies(self.space, _FIELDS.VELOCITY | _FIELDS.ANGULAR_VELOCITY, out)
+        pymunk.batch.set_space_bodies(self.space, _VELOCITIES, out)
 
     def _read_poses(self) -> None:
-        state = self._space_state(_FIELDS.ANGLE | _FIELDS.POSITION, 3)[self._body_rows]
+        state = self._space_state(_POSE, 3)[self._body_rows]
         self.yaw[:] = state[:, 0]
         self.pos[:] = state[:, 1:3]
 

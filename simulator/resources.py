@@ -51,7 +51,8 @@ class ResourceModel:
         inside = self.at_station(pos)
         gain = inside @ self._gain
         refilling = (gain > 0) & (self.levels < 1.0)
-        self.levels = np.clip(self.levels + (gain - self.consumption) * dt, 0.0, 1.0)
+        levels = self.levels + (gain - self.consumption) * dt
+        self.levels = np.minimum(np.maximum(levels, 0.0), 1.0)  # np.clip, for less
         died = (self.levels <= 0.0).any(axis=1)
         in_task = self.in_task_area(pos)
         return ResourceStep(refilling, in_task, in_task & actuator, died)
