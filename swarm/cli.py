@@ -275,8 +275,9 @@ def run(
     transport: Annotated[
         str,
         typer.Option(
-            help="zenoh: separate processes over Zenoh; inproc: threads of this process on "
-            "an in-memory bus (the same code and, in lockstep, the same results)."
+            help="zenoh: separate processes over Zenoh; inproc: the same parts in this "
+            "process on an in-memory bus, the agents' ticks in the simulator's thread (the "
+            "same code and, in lockstep, the same results)."
         ),
     ] = "zenoh",
     agents_per_process: Annotated[

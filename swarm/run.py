@@ -7,9 +7,10 @@ Each agent process hosts ``agents_per_process`` agents. Each child runs in its o
 session (a terminal's Ctrl-C reaches only this process, which then stops the world in
 order) and dies with this process if this process is killed.
 
-In process (``--transport inproc``) the same simulator and agent code runs in threads of
-this process on an in-memory bus (:mod:`swarm.inproc`); the CLI, which alone knows both
-sides, hands in how to make them (:class:`InprocParts`).
+In process (``--transport inproc``) the same simulator and agent code runs in this process
+on an in-memory bus (:mod:`swarm.inproc`): each part has a thread, but the agent hosts'
+ticks run in the simulator's thread (:mod:`agents.scheduler`). The CLI, which alone knows
+both sides, hands in how to make them (:class:`InprocParts`).
 """
 
 from __future__ import annotations
