@@ -18,6 +18,7 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
+from simulator import kernels
 from simulator.resources import ResourceModel, ResourceStep
 from simulator.robot import clip_command, motor_step
 from simulator.sensors import (
@@ -129,6 +130,7 @@ class Engine:
             self._place(i, self._free_spawn(exclude=i, placed=i))
         self._read_poses()
         self._observation: tuple[int, dict[str, np.ndarray]] | None = None
+        kernels.warm_up()
 
     @property
     def time(self) -> float:
@@ -149,6 +151,7 @@ class Engine:
         engine = cls.__new__(cls)
         engine.__dict__.update(state)
         engine._map_bodies()
+        kernels.warm_up()
         return engine
 
     # ---- construction -------------------------------------------------------------------
@@ -362,7 +365,7 @@ class Engine:
     def observe(self) -> dict[str, list]:
         """Every robot's readings for the current state, as plain lists (cached per tick).
 
-        Computed for all robots at once with numpy (:meth:`sense_arrays`), then turned into
+        Computed for all robots at once (:meth:`sense_arrays`), then turned into
         Python lists in one go: building each robot's messages from lists is much cheaper
         than indexing arrays.
         """
@@ -390,7 +393,43 @@ class Engine:
     def sense_arrays(self) -> dict[str, Any]:
         """Every robot's sensor readings as numpy arrays, with no per-robot Python: sonar
         (N, K), marker range and bearing (N, M), the robots each one sees (i, range,
-        bearing, sorted by i then by the robot seen), pose (N, 3) and in_task (N,)."""
+        bearing, sorted by i then by the robot seen), pose (N, 3) and in_task (N,).
+
+        One compiled pass (:func:`simulator.kernels.sense`); :meth:`sense_arrays_numpy`
+        is the reference it is tested against.
+        """
+        m = self.model
+        spread = np.zeros(0)
+        if RAYS_PER_CONE > 1:
+            cone = math.radians(m.sonar_cone_deg)
+            spread = np.linspace(-cone / 2, cone / 2, RAYS_PER_CONE)
+        sonar, rng, bearing, seen_i, seen_r, seen_b, pose = kernels.sense(
+            np.ascontiguousarray(self.pos, dtype=float),
+            np.ascontiguousarray(self.yaw, dtype=float),
+            np.ascontiguousarray(self.sonar_pose, dtype=float),
+            spread,
+            np.ascontiguousarray(self.arena.walls, dtype=float),
+            np.ascontiguousarray(self.arena.marker_xy, dtype=float),
+            float(m.length),
+            float(m.width),
+            float(m.sonar_min),
+            float(m.sonar_max),
+            float(self.sonar_reach),
+            float(m.fiducial_range),
+            math.radians(m.fiducial_fov_deg) / 2 + 1e-9,
+        )
+        return {
+            "sonar": sonar,
+            "range": rng,
+            "bearing": bearing,
+            "robots_seen": (seen_i, seen_r, seen_b),
+            "pose": pose,
+            "in_task": self.resources.in_task_area(self.pos),
+        }
+
+    def sense_arrays_numpy(self) -> dict[str, Any]:
+        """:meth:`sense_arrays` with numpy (:mod:`simulator.sensors`): the reference. Up to
+        DENSE_MAX robots every ray meets every body; beyond, a k-d tree finds the pairs."""
         m = self.model
         n = len(self.names)
         segs = box_segments(self.pos, self.yaw, m.length, m.width)

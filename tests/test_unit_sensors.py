@@ -324,8 +324,8 @@ def test_engine_fiducials_exclude_self():
 
 
 def test_culled_sensing_reads_exactly_what_testing_every_pair_reads(monkeypatch):
-    """Many robots packed close together: the neighbour search and the ray cut must not
-    change a single reading."""
+    """Many robots packed close together: the numpy reference's neighbour search and ray
+    cut must not change a single reading (the kernel is held to it in test_unit_kernels)."""
     import simulator.engine as engine_module
 
     world = dataclasses.replace(PAPER, robots=40, width=12.0, height=9.0, spawn_margin=0.5)
@@ -338,9 +338,9 @@ def test_culled_sensing_reads_exactly_what_testing_every_pair_reads(monkeypatch)
     dense.place([(float(x), float(y), float(a)) for (x, y), a in zip(culled.pos, culled.yaw)])
     culled.place([(float(x), float(y), float(a)) for (x, y), a in zip(culled.pos, culled.yaw)])
     monkeypatch.setattr(engine_module, "DENSE_MAX", 0)
-    a = culled.sense_arrays()
+    a = culled.sense_arrays_numpy()
     monkeypatch.setattr(engine_module, "DENSE_MAX", 10_000)
-    b = dense.sense_arrays()
+    b = dense.sense_arrays_numpy()
     assert (a["sonar"] < PAPER.robot.sonar_max).sum() > 100  # robots do see each other
     assert len(a["robots_seen"][0]) > 40 * 5
     for key in ("sonar", "range", "bearing", "pose", "in_task"):
