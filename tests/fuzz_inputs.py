@@ -14,7 +14,9 @@ import sys
 
 import atheris
 
-with atheris.instrument_imports():
+# Not the sensor kernel, nor numba: numba compiles the kernel from its bytecode, which
+# must be Python's own, and neither handles a received sample.
+with atheris.instrument_imports(exclude=["simulator.kernels", "numba", "llvmlite"]):
     from agents.behaviors import Sonars
     from agents.core import AgentCore, agent_rng
     from agents.exchange import KnowledgeExchange
