@@ -4,7 +4,7 @@ computes with numpy, read for read, without numpy's temporaries and per-call ove
 :mod:`simulator.sensors` stays the reference: the tests hold this kernel to it. The
 arithmetic is the reference's, term for term and in the same order, and uses the same C
 library functions (cos, sin, hypot, atan2), so sonar, marker ranges and poses agree bit
-for bit. Bearings may differ in the last bit: numpy's ``arctan2`` uses a SIMD routine
+for bit. Bearings may differ in the last bits: numpy's ``arctan2`` uses a SIMD routine
 of its own on CPUs with AVX-512, numba the C library's ``atan2``.
 
 Robots see each other only within a reach (sonar or fiducial finder, whichever is longer):
