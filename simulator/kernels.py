@@ -2,10 +2,11 @@
 computes with numpy, read for read, without numpy's temporaries and per-call overhead.
 
 :mod:`simulator.sensors` stays the reference: the tests hold this kernel to it. The
-arithmetic is the reference's, term for term and in the same order, and uses the same C
-library functions (cos, sin, hypot, atan2), so sonar, marker ranges and poses agree bit
-for bit. Bearings may differ in the last bits: numpy's ``arctan2`` uses a SIMD routine
-of its own on CPUs with AVX-512, numba the C library's ``atan2``.
+arithmetic is the reference's, term for term and in the same order, with the C library's
+cos, sin, hypot and atan2: where numpy calls the same (as it does for the first three on
+this project's machine) sonar, marker ranges and poses agree bit for bit. Bearings may
+differ in the last bits: numpy's ``arctan2`` is a SIMD routine of its own on CPUs with
+AVX-512.
 
 Robots see each other only within a reach (sonar or fiducial finder, whichever is longer):
 candidates come from a uniform grid of cells that size, so the cost per robot stays flat
