@@ -281,8 +281,13 @@ def run(
         ),
     ] = "zenoh",
     agents_per_process: Annotated[
-        int, typer.Option(min=1, help="Agents hosted by each agent process (or thread).")
-    ] = 1,
+        int | None,
+        typer.Option(
+            min=1,
+            help="Agents hosted by each agent process (default: one process per agent up "
+            "to 10 robots, else one host per core).",
+        ),
+    ] = None,
     log_level: LogLevelOpt = "warning",
 ) -> None:
     """Start a simulator and agent processes on loopback; write summary.json, metrics.csv
@@ -297,7 +302,7 @@ def run(
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     if not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
-    from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun
+    from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun, default_agents_per_process
 
     if transport not in TRANSPORTS:
         fail(f"unknown transport {transport!r}: {' or '.join(TRANSPORTS)}")
@@ -319,7 +324,7 @@ def run(
         plots=plots,
         record=record_to,
         transport=transport,
-        agents_per_process=agents_per_process,
+        agents_per_process=agents_per_process or default_agents_per_process(len(cfg.world.names())),
         inproc=inproc_parts(cfg, mode, seed, world_id, duration, parse_rtf(rtf)),
     )
     if record_to is not None and record_to.exists():

@@ -16,6 +16,8 @@ both sides, hands in how to make them (:class:`InprocParts`).
 from __future__ import annotations
 
 import logging
+import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,6 +77,17 @@ class InprocParts:
 
 
 TRANSPORTS = ("zenoh", "inproc")
+# Up to this many robots each agent has a process of its own, as on real robots; beyond,
+# interpreters would outnumber the cores many times over, and agents share hosts.
+PROCESS_PER_AGENT_MAX = 10
+
+
+def default_agents_per_process(robots: int, cores: int | None = None) -> int:
+    """One process per agent up to PROCESS_PER_AGENT_MAX robots, else one host per core."""
+    if robots <= PROCESS_PER_AGENT_MAX:
+        return 1
+    hosts = max(1, cores if cores is not None else (os.cpu_count() or 1))
+    return math.ceil(robots / hosts)
 
 
 @dataclass

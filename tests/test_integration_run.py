@@ -216,3 +216,14 @@ def test_a_world_file_with_named_robots(tmp_path):
     with (out / "metrics.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     assert all(0 <= float(r["x"]) <= 5.0 and 0 <= float(r["y"]) <= 4.0 for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("robots", "cores", "expected"),
+    [(1, 2, 1), (3, 2, 1), (10, 2, 1), (11, 2, 6), (30, 2, 15), (100, 2, 50), (100, 8, 13)],
+)
+def test_many_robots_share_hosts_by_default(robots, cores, expected):
+    """`swarm run --robots 100` does not start 100 interpreters on 2 cores."""
+    from swarm.run import default_agents_per_process
+
+    assert default_agents_per_process(robots, cores) == expected
