@@ -55,8 +55,8 @@ WAIT_LOG_PERIOD_S = 5.0
 # A host waits for the frames of all its robots before it answers any; if some never
 # come (a broken subscription), it answers the others after this long, and says so.
 INCOMPLETE_TICK_S = 2.0
-# A host driven by the in-process scheduler looks this often whether it must take a turn
-# itself (the simulator is gone, or has ended).
+# A host driven by the in-process scheduler looks at its inbox this often itself, for the
+# end of the world (or of its simulator).
 DRIVEN_CHECK_S = 0.1
 
 
@@ -304,12 +304,13 @@ class AgentHost(StopOnSignal):
 
     def _driven(self, scheduler: HostScheduler) -> tuple[int, float] | None:
         """In process: the simulator's thread runs this host's ticks (the scheduler);
-        this thread only waits for the end, and takes a turn if nobody else does."""
+        this thread waits for the end. It looks at the inbox itself now and then, for an
+        end the simulator's thread did not stay to pass on; it never answers a tick, which
+        only the simulator's thread does, once the tick's frames are all out."""
         try:
-            scheduler.pump(wait=False)
             while not (self.stop_requested or self.ended):
                 if not self._wake.wait(DRIVEN_CHECK_S):
-                    scheduler.pump(wait=False)
+                    scheduler.take(self)
         finally:
             scheduler.detach(self)
         return self.last_world_state if self.ended else None

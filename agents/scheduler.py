@@ -13,8 +13,7 @@ exchange finds every peer's state of the tick, as it does across processes, and 
 seeded run gives the same results as over Zenoh (tests/test_integration_transports.py).
 
 Each host keeps its own thread for what is not a tick: joining the world, and its last
-checkpoint and telemetry at the end. A host whose simulator is gone takes its turns from
-its own thread (see ``AgentHost._driven``).
+checkpoint and telemetry at the end.
 """
 
 from __future__ import annotations
@@ -41,12 +40,19 @@ class HostScheduler:
         with self.lock:
             self._hosts = tuple(h for h in self._hosts if h is not host)
 
-    def pump(self, wait: bool = True) -> None:
-        """Run every attached host's tick as far as what is queued allows. ``wait``:
-        wait for a pump running in another thread, else leave the turn to it."""
-        if not self.lock.acquire(blocking=wait):
-            return
-        try:
+    def take(self, host: AgentHost) -> None:
+        """Let a host take what is queued (the world's end), unless a tick is running."""
+        if self.lock.acquire(blocking=False):
+            try:
+                host.take_queued()
+            finally:
+                self.lock.release()
+
+    def pump(self) -> None:
+        """Run every attached host's tick as far as what is queued allows. Only the
+        simulator's thread pumps, before it waits: so a tick's frames are all out, and no
+        host asks a peer that has not had its frame yet."""
+        with self.lock:
             hosts = self._hosts
             for host in hosts:
                 host.take_queued()
@@ -57,5 +63,3 @@ class HostScheduler:
                     shared.append((host, host.share_tick(agents)))
             for host, answers in shared:
                 host.finish_tick(answers)
-        finally:
-            self.lock.release()
