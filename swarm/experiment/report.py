@@ -49,7 +49,7 @@ def build_report(protocol: Protocol, out: Path, failed: list[str], wall_s: float
         f"{protocol.seed}*1000+i: the same world draw in every mode).",
         f"- Every trial a `swarm run` over the `{protocol.transport}` transport"
         + (
-            " (simulator and agents as threads of one process on the in-memory bus: the same "
+            " (simulator and agents in one process on the in-memory bus: the same "
             "code and, in lockstep, the same results as over Zenoh, which "
             "`tests/test_integration_transports.py` checks)."
             if protocol.transport == "inproc"
