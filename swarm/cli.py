@@ -325,7 +325,12 @@ def run(
         record=record_to,
         transport=transport,
         agents_per_process=agents_per_process or default_agents_per_process(len(cfg.world.names())),
-        inproc=inproc_parts(cfg, mode, seed, world_id, duration, parse_rtf(rtf)),
+        # Only in process: making the parts imports the simulator (and numba).
+        inproc=(
+            inproc_parts(cfg, mode, seed, world_id, duration, parse_rtf(rtf))
+            if transport == "inproc"
+            else None
+        ),
     )
     if record_to is not None and record_to.exists():
         fail(f"{record_to} exists; the recorder never overwrites a log")
