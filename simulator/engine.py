@@ -380,12 +380,8 @@ class Engine:
         seen_rb = arrays["robots_seen"]
         found = np.column_stack([seen_rb[1], seen_rb[2]]).tolist()
         bounds = np.searchsorted(seen_rb[0], np.arange(len(self.names) + 1)).tolist()
-        m = self.model
-        half_fov = math.radians(m.fiducial_fov_deg) / 2 + 1e-9
-        rng, bearing = arrays["range"], arrays["bearing"]
-        seen = (rng <= m.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
         obs = {
-            "markers_seen": seen.tolist(),
+            "markers_seen": self._in_view(arrays["range"], arrays["bearing"]).tolist(),
             "sonar": arrays["sonar"].tolist(),
             "range": arrays["range"].tolist(),
             "bearing": arrays["bearing"].tolist(),
@@ -514,9 +510,13 @@ class Engine:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(i, range, bearing) of each robot seen by robot i's fiducial finder, in robot
         order, from the pairs (i, j) sorted by i then j."""
-        half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
-        seen = (rng <= self.model.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
+        seen = self._in_view(rng, bearing)
         return i[seen], rng[seen], bearing[seen]
+
+    def _in_view(self, rng: np.ndarray, bearing: np.ndarray) -> np.ndarray:
+        """Whether the fiducial finder sees what is at this range and bearing."""
+        half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
+        return (rng <= self.model.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
 
     def power(self, i: int) -> Power:
         obs = self.observe()
