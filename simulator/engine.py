@@ -18,9 +18,9 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from simulator import kernels
+from simulator import kernels, step_kernels
 from simulator.resources import ResourceModel, ResourceStep
-from simulator.robot import clip_command, motor_step
+from simulator.robot import clip_command
 from simulator.sensors import (
     box_segments,
     neighbour_pairs,
@@ -136,6 +136,7 @@ class Engine:
         self._read_poses()
         self._observation: tuple[int, dict[str, np.ndarray]] | None = None
         kernels.warm_up()
+        step_kernels.warm_up()
 
     @property
     def time(self) -> float:
@@ -156,7 +157,10 @@ class Engine:
         engine = cls.__new__(cls)
         engine.__dict__.update(state)
         engine._map_bodies()
+        # checkpoints written before the compiled step kept it as a list
+        engine.holding = np.asarray(engine.holding, dtype=bool)
         kernels.warm_up()
+        step_kernels.warm_up()
         return engine
 
     # ---- construction -------------------------------------------------------------------
@@ -174,7 +178,7 @@ class Engine:
         traction = TRACTION_MU * m.mass * GRAVITY
         self._traction = (traction, HOLD_MU * m.mass * GRAVITY)
         self.joints: list[tuple[pymunk.PivotJoint, pymunk.GearJoint]] = []
-        self.holding: list[bool] = []
+        holding: list[bool] = []
         self.bodies: list[pymunk.Body] = []
         self.controls: list[pymunk.Body] = []
         for i in range(len(self.names)):
@@ -195,9 +199,10 @@ class Engine:
             gear.max_force = traction * m.width / 2
             space.add(body, shape, control, pivot, gear)
             self.joints.append((pivot, gear))
-            self.holding.append(False)
+            holding.append(False)
             self.bodies.append(body)
             self.controls.append(control)
+        self.holding = np.array(holding, dtype=bool)  # static friction on (see step)
         self.space = space
         self._map_bodies()
 
@@ -265,15 +270,12 @@ class Engine:
         """Each control body moves at the robot's wheel speeds along the body's heading;
         every other body keeps its velocity (the batch setter writes all of them)."""
         state = self._space_state(_ANGLE_AND_VELOCITIES, 4)
-        a = state[self._body_rows, 0]
-        v, w = self.motor[:, 0], self.motor[:, 1]
-        rows = self._control_rows
-        state[rows, 1] = v * np.cos(a)
-        state[rows, 2] = v * np.sin(a)
-        state[rows, 3] = w
+        velocities = step_kernels.control_velocities(
+            state, self._body_rows, self._control_rows, self.motor
+        )
         out = self._batch_out
         out.clear()
-        out.set_float_buf(np.ascontiguousarray(state[:, 1:]).tobytes())
+        out.set_float_buf(velocities.tobytes())
         pymunk.batch.set_space_bodies(self.space, _VELOCITIES, out)
 
     def _read_poses(self) -> None:
@@ -311,10 +313,19 @@ class Engine:
     def step(self) -> list[tuple[int, RobotEvent]]:
         """Advance one step; return the death and restart events it caused."""
         dt = self.cfg.dt
-        self.motor = motor_step(
-            self.model, self.motor, self.target, self.last_command, self.time, dt
+        m = self.model
+        changed = step_kernels.motors(
+            self.motor,
+            self.target,
+            self.last_command,
+            self.time,
+            m.watchdog_s + 1e-9,
+            m.accel_v * dt,
+            m.accel_w * dt,
+            self.holding,
         )
-        self._update_traction()
+        for i in changed.tolist():
+            self._set_traction(i, bool(self.holding[i]))
         sub = dt / SUBSTEPS
         for _ in range(SUBSTEPS):
             self._drive_controls()
@@ -334,19 +345,12 @@ class Engine:
         self._observation = None
         return events
 
-    def _update_traction(self) -> None:
-        """Static friction for robots that stand still, sliding friction for the others."""
-        stale = (self.time - self.last_command) > self.model.watchdog_s + 1e-9
-        stopped = (self.target == 0.0).all(axis=1) | stale
-        still = ((self.motor == 0.0).all(axis=1) & stopped).tolist()
-        half_width = self.model.width / 2
-        for i, hold in enumerate(still):
-            if hold != self.holding[i]:
-                force = self._traction[1 if hold else 0]
-                pivot, gear = self.joints[i]
-                pivot.max_force = force
-                gear.max_force = force * half_width
-                self.holding[i] = hold
+    def _set_traction(self, i: int, hold: bool) -> None:
+        """Static friction for a robot that stands still, sliding friction otherwise."""
+        force = self._traction[1 if hold else 0]
+        pivot, gear = self.joints[i]
+        pivot.max_force = force
+        gear.max_force = force * (self.model.width / 2)
 
     def _die_and_restart(self, i: int) -> list[tuple[int, RobotEvent]]:
         life = self.lives[i]

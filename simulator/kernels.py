@@ -17,30 +17,10 @@ only pairs and boxes that could change no reading.
 from __future__ import annotations
 
 import math
-import warnings
-from collections.abc import Callable
 
-import numba
 import numpy as np
 
-_uncached = False  # numba could not cache: warned once
-
-
-def _compiled(func: Callable) -> Callable:
-    """``numba.njit`` with numba's on-disk cache, so that a process loads the kernel in a
-    fraction of a second instead of compiling it for seconds. The cache goes to
-    ``NUMBA_CACHE_DIR`` if set, else next to this file (``__pycache__``), else, where that
-    is not writable, to the user's (~/.cache/numba). Where none is writable numba refuses
-    to cache at all: then every process compiles."""
-    global _uncached
-    try:
-        return numba.njit(cache=True)(func)
-    except RuntimeError as exc:  # "cannot cache function ...: no locator available"
-        if not _uncached:
-            warnings.warn(f"{exc}: compiling in every process", RuntimeWarning, stacklevel=2)
-        _uncached = True
-        return numba.njit(func)
-
+from simulator.jit import compiled
 
 # The grid has at most about this many cells per robot, however far apart the robots are
 # (a robot flung far away must not make the grid huge): cells then grow beyond the reach,
@@ -48,7 +28,7 @@ def _compiled(func: Callable) -> Callable:
 _CELLS_PER_ROBOT = 4
 
 
-@_compiled
+@compiled
 def _wrap_bearing(bearing: float) -> float:
     """An angle in (-pi, pi], exactly as :func:`simulator.sensors.range_bearing` wraps it.
 
@@ -60,7 +40,7 @@ def _wrap_bearing(bearing: float) -> float:
     return math.pi - x % (2 * math.pi)
 
 
-@_compiled
+@compiled
 def _box_corners(pos: np.ndarray, yaw: np.ndarray, length: float, width: float) -> np.ndarray:
     """(N, 4, 2) body box corners, in the order and arithmetic of ``box_segments``."""
     n = pos.shape[0]
@@ -76,7 +56,7 @@ def _box_corners(pos: np.ndarray, yaw: np.ndarray, length: float, width: float) 
     return corners
 
 
-@_compiled
+@compiled
 def _hit(
     ox: float, oy: float, dx: float, dy: float, ax: float, ay: float, bx: float, by: float
 ) -> float:
@@ -92,7 +72,7 @@ def _hit(
     return math.inf
 
 
-@_compiled
+@compiled
 def _grid(pos: np.ndarray, cell: float) -> tuple:
     """A uniform grid over the robots: each robot's cell (cx, cy), the grid's size (nx,
     ny) and, by a counting sort, each cell's robots in increasing index:
@@ -128,7 +108,7 @@ def _grid(pos: np.ndarray, cell: float) -> tuple:
     return cx, cy, nx, ny, first, members
 
 
-@_compiled
+@compiled
 def neighbours(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     """For each robot i, the robots j != i that may be within ``reach`` of it, in
     increasing j, as CSR: ``j[start[i]:start[i + 1]]``.
@@ -173,7 +153,7 @@ def neighbours(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray]:
     return start, js[:count].copy()
 
 
-@_compiled
+@compiled
 def _sonar(
     pos: np.ndarray,
     yaw: np.ndarray,
@@ -240,7 +220,7 @@ def _sonar(
     return sonar
 
 
-@_compiled
+@compiled
 def _robots_seen(
     pos: np.ndarray,
     yaw: np.ndarray,
@@ -272,7 +252,7 @@ def _robots_seen(
     return seen_i[:seen].copy(), seen_r[:seen].copy(), seen_b[:seen].copy()
 
 
-@_compiled
+@compiled
 def sense(
     pos: np.ndarray,
     yaw: np.ndarray,

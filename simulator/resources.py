@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from simulator import step_kernels
 from swarm.config import RESOURCE_TYPES, WorldConfig
 
 
@@ -48,14 +49,21 @@ class ResourceModel:
 
     def step(self, pos: np.ndarray, actuator: np.ndarray, dt: float) -> ResourceStep:
         """Consume, refill, and report deaths (a level reached 0) for one step."""
-        inside = self.at_station(pos)
-        gain = inside @ self._gain
-        refilling = (gain > 0) & (self.levels < 1.0)
-        levels = self.levels + (gain - self.consumption) * dt
-        self.levels = np.minimum(np.maximum(levels, 0.0), 1.0)  # np.clip, for less
-        died = (self.levels <= 0.0).any(axis=1)
-        in_task = self.in_task_area(pos)
-        return ResourceStep(refilling, in_task, in_task & actuator, died)
+        if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
+            self.levels = np.ascontiguousarray(self.levels, dtype=float)
+        refilling, in_task, working, died = step_kernels.resources(
+            np.ascontiguousarray(pos, dtype=float),
+            np.ascontiguousarray(actuator, dtype=bool),
+            self.levels,
+            np.ascontiguousarray(self.consumption, dtype=float),
+            self._station_xy.reshape(-1, 2),
+            self._station_r2,
+            self._gain,
+            self._task_xy,
+            float(self._task_r2),
+            float(dt),
+        )
+        return ResourceStep(refilling, in_task, working, died)
 
     def restart(self, index: int) -> None:
         self.levels[index] = self.cfg.resources.initial_level

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from simulator import step_kernels
 from swarm.config import RobotModel
 
 
@@ -29,9 +30,15 @@ def motor_step(
     time of each robot's last command. A robot whose last command is older than the
     watchdog period is braked to a stop, as the Pioneer's firmware does.
     """
-    stale = (now - last_command) > model.watchdog_s + 1e-9
-    change = target - current
-    change[stale] = 0.0 - current[stale]  # brake to a stop (0.0 - x: the same zeros)
-    # np.minimum/np.maximum rather than np.clip: the same numbers, a fifth of the cost
-    limits = np.array([model.accel_v * dt, model.accel_w * dt])
-    return current + np.minimum(np.maximum(change, -limits), limits)
+    motor = np.array(current, dtype=float)
+    step_kernels.motors(
+        motor,
+        np.ascontiguousarray(target, dtype=float),
+        np.ascontiguousarray(last_command, dtype=float),
+        now,
+        model.watchdog_s + 1e-9,
+        model.accel_v * dt,
+        model.accel_w * dt,
+        np.zeros(len(motor), dtype=bool),
+    )
+    return motor

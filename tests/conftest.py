@@ -7,12 +7,13 @@ from tests.procs import ProcessGroup
 
 @pytest.fixture(scope="session", autouse=True)
 def sensor_kernel_compiled():
-    """Compile the simulator's sensor kernel once (or load it from numba's cache) before
-    any test starts: in a fresh clone, simulator processes started in parallel would
-    otherwise each compile it at the same time, a few seconds of CPU each."""
-    from simulator import kernels
+    """Compile the simulator's kernels once (or load them from numba's cache) before any
+    test starts: in a fresh clone, simulator processes started in parallel would
+    otherwise each compile them at the same time, a few seconds of CPU each."""
+    from simulator import kernels, step_kernels
 
     kernels.warm_up()
+    step_kernels.warm_up()
 
 
 @pytest.fixture

@@ -14,9 +14,10 @@ import sys
 
 import atheris
 
-# Not the sensor kernel, nor numba: numba compiles the kernel from its bytecode, which
-# must be Python's own, and neither handles a received sample.
-with atheris.instrument_imports(exclude=["simulator.kernels", "numba", "llvmlite"]):
+# Not the compiled kernels, nor numba: numba compiles a kernel from its bytecode, which
+# must be Python's own, and none of them handles a received sample.
+COMPILED = ["simulator.kernels", "simulator.step_kernels", "simulator.jit", "numba", "llvmlite"]
+with atheris.instrument_imports(exclude=COMPILED):
     from agents.behaviors import Sonars
     from agents.core import AgentCore, agent_rng
     from agents.exchange import KnowledgeExchange

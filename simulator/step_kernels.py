@@ -1,0 +1,149 @@
+"""The per-step state updates of every robot in compiled loops (numba): motors, traction,
+the control bodies' velocities and the resources.
+
+Each one computes what the numpy formulation in its docstring computes, term for term,
+so the numbers are the same to the bit (tests/test_unit_step_kernels.py holds them to
+it). At a few robots numpy's cost is its per-call overhead, a microsecond or more for each
+of the dozens of small operations of a step; these loops make one call each.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from simulator.jit import compiled
+
+
+@compiled
+def motors(
+    motor: np.ndarray,
+    target: np.ndarray,
+    last_command: np.ndarray,
+    now: float,
+    stale_after: float,
+    limit_v: float,
+    limit_w: float,
+    holding: np.ndarray,
+) -> np.ndarray:
+    """Advance the wheel speeds ``motor`` (N, 2) in place by one step, and say whose
+    traction must change.
+
+    The speeds are :func:`simulator.robot.motor_step`'s: each moves toward its target by
+    at most ``limit_v`` (``limit_w``), toward 0 for a robot whose last command is older
+    than ``stale_after``. A robot holds (static friction) when its motors are at rest and
+    it has nothing to do: its target is zero or its command stale. ``holding`` (N,) bool
+    is updated in place; the indices whose flag changed are returned.
+    """
+    n = motor.shape[0]
+    changed = np.empty(n, dtype=np.int64)
+    count = 0
+    for i in range(n):
+        stale = (now - last_command[i]) > stale_after
+        still = True
+        for k in range(2):
+            limit = limit_v if k == 0 else limit_w
+            current = motor[i, k]
+            change = 0.0 - current if stale else target[i, k] - current
+            motor[i, k] = current + min(max(change, -limit), limit)
+            still = still and motor[i, k] == 0.0
+        stopped = stale or (target[i, 0] == 0.0 and target[i, 1] == 0.0)
+        hold = still and stopped
+        if hold != holding[i]:
+            holding[i] = hold
+            changed[count] = i
+            count += 1
+    return changed[:count]
+
+
+@compiled
+def control_velocities(
+    state: np.ndarray, body_rows: np.ndarray, control_rows: np.ndarray, motor: np.ndarray
+) -> np.ndarray:
+    """The (velocity x, velocity y, angular velocity) of every body of the space, from its
+    (angle, vx, vy, w) rows ``state``: each robot's control body moves at its wheel speeds
+    along its body's heading, every other body keeps its velocity."""
+    out = np.ascontiguousarray(state[:, 1:])
+    for i in range(body_rows.shape[0]):
+        a = state[body_rows[i], 0]
+        v = motor[i, 0]
+        row = control_rows[i]
+        out[row, 0] = v * math.cos(a)
+        out[row, 1] = v * math.sin(a)
+        out[row, 2] = motor[i, 1]
+    return out
+
+
+@compiled
+def resources(
+    pos: np.ndarray,
+    actuator: np.ndarray,
+    levels: np.ndarray,
+    consumption: np.ndarray,
+    station_xy: np.ndarray,
+    station_r2: np.ndarray,
+    gain: np.ndarray,
+    task_xy: np.ndarray,
+    task_r2: float,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One step of :class:`simulator.resources.ResourceModel`: ``levels`` (N, R) in place,
+    and (refilling (N, R), in_task (N,), working (N,), died (N,)).
+
+    A robot whose centre is within a station's radius gains that station's ``gain`` row
+    per second; every robot consumes ``consumption`` per second; levels stay in [0, 1]; a
+    level at 0 is a death. ``refilling`` is a gain on a level that was below 1.
+    """
+    n, r = levels.shape
+    refilling = np.zeros((n, r), dtype=np.bool_)
+    in_task = np.zeros(n, dtype=np.bool_)
+    working = np.zeros(n, dtype=np.bool_)
+    died = np.zeros(n, dtype=np.bool_)
+    gained = np.zeros(r)
+    for i in range(n):
+        x, y = pos[i, 0], pos[i, 1]
+        gained[:] = 0.0
+        for s in range(station_xy.shape[0]):
+            dx, dy = x - station_xy[s, 0], y - station_xy[s, 1]
+            if dx * dx + dy * dy <= station_r2[s]:
+                for k in range(r):
+                    gained[k] += gain[s, k]
+        for k in range(r):
+            before = levels[i, k]
+            refilling[i, k] = gained[k] > 0 and before < 1.0
+            level = before + (gained[k] - consumption[i, k]) * dt
+            level = min(max(level, 0.0), 1.0)
+            levels[i, k] = level
+            died[i] = died[i] or level <= 0.0
+        dx, dy = x - task_xy[0], y - task_xy[1]
+        in_task[i] = dx * dx + dy * dy <= task_r2
+        working[i] = in_task[i] and actuator[i]
+    return refilling, in_task, working, died
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile the kernels (or load them from numba's cache) now, once per process."""
+    global _warm
+    if _warm:
+        return
+    motor = np.zeros((1, 2))
+    motors(motor, np.ones((1, 2)), np.zeros(1), 0.0, 2.0, 0.1, 0.2, np.zeros(1, dtype=np.bool_))
+    rows = np.zeros(1, dtype=np.intp)
+    control_velocities(np.zeros((2, 4)), rows, rows + 1, motor)
+    resources(
+        np.zeros((1, 2)),
+        np.zeros(1, dtype=np.bool_),
+        np.full((1, 2), 0.5),
+        np.full((1, 2), 0.01),
+        np.zeros((1, 2)),
+        np.ones(1),
+        np.ones((1, 2)),
+        np.zeros(2),
+        1.0,
+        0.1,
+    )
+    _warm = True
