@@ -122,6 +122,26 @@ def _floats(value: Any, path: str) -> tuple[float, ...]:
     return tuple(value)
 
 
+def _scalars(kind: type, parse: Any) -> Any:
+    """A parser of an array of ``kind`` (bool, int or str): one pass of type checks, and
+    the item parser, with its precise error, only where one fails."""
+
+    def parse_scalars(value: Any, path: str) -> tuple[Any, ...]:
+        if type(value) is not list and type(value) is not tuple:
+            raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
+        if len(value) > _MAX_ITEMS:
+            raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+        for v in value:
+            if type(v) is not kind or (kind is str and len(v) > 256):
+                return tuple(parse(x, path) for x in value)
+        return tuple(value)
+
+    return parse_scalars
+
+
+_SCALAR_ARRAYS = {bool: _scalars(bool, _bool), int: _scalars(int, _int), str: _scalars(str, _str)}
+
+
 def _messages(kind: Any, value: Any, path: str) -> tuple[Any, ...]:
     if type(value) is not list and type(value) is not tuple:
         raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
@@ -176,6 +196,9 @@ def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
             ]
         elif get_origin(kind) is tuple and get_args(kind)[0] is float:
             lines += [f"    a{i} = _floats(a{i}, {where})"]
+        elif get_origin(kind) is tuple and get_args(kind)[0] in _SCALAR_ARRAYS:
+            env[f"_p{i}"] = _SCALAR_ARRAYS[get_args(kind)[0]]
+            lines += [f"    a{i} = _p{i}(a{i}, {where})"]
         elif (
             get_origin(kind) is tuple
             and isinstance(get_args(kind)[0], type)
