@@ -1,12 +1,14 @@
 """Message schemas of the robot key space and their msgpack encoding.
 
 Every payload is a msgpack map ``{"_v": SCHEMA_VERSION, "_t": KIND, <fields>}``; nested
-messages are plain maps of their fields. Units are SI, angles in radians, frames follow
-REP 103 (x forward, y left, yaw counter-clockwise; world origin at the arena's lower-left
-corner). :func:`decode` turns anything that is not a valid message of the expected kind
-(bad msgpack, trailing bytes, wrong version, missing or extra fields, wrong types, NaN or
-infinities, values out of range) into a :class:`MessageError`; it never returns a
-half-valid message.
+messages are plain maps of their fields. A positional kind (the sense frame, sent for every
+robot at every step) goes as ``{"_v", "_t", "f": [<fields>]}`` instead, its fields and
+those of its nested messages as arrays in declaration order. Units are SI, angles in
+radians, frames follow REP 103 (x forward, y left, yaw counter-clockwise; world origin at
+the arena's lower-left corner). :func:`decode` turns anything that is not a valid
+message of the expected kind (bad msgpack, trailing bytes, wrong version, missing or extra
+fields, wrong types, NaN or infinities, values out of range) into a
+:class:`MessageError`; it never returns a half-valid message.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import msgpack
 
 from swarm.config import RESOURCE_TYPES
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # 2: sense frames in the positional layout
 
 M = TypeVar("M", bound="Message")
 
@@ -81,6 +83,13 @@ def _map(value: Any, path: str) -> dict[str, Any]:
 _MAX_ITEMS = 4096
 
 
+def _check_array(value: Any, path: str) -> None:
+    if type(value) is not list and type(value) is not tuple:
+        raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
+    if len(value) > _MAX_ITEMS:
+        raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+
+
 def _parser(kind: Any) -> Any:
     """A function (value, path) -> parsed value for an annotated field type."""
     if kind is float:
@@ -101,10 +110,7 @@ def _parser(kind: Any) -> Any:
         item = _parser(get_args(kind)[0])
 
         def parse_tuple(value: Any, path: str) -> tuple[Any, ...]:
-            if type(value) is not list and type(value) is not tuple:
-                raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
-            if len(value) > _MAX_ITEMS:
-                raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+            _check_array(value, path)
             return tuple(item(v, path) for v in value)
 
         return parse_tuple
@@ -112,10 +118,7 @@ def _parser(kind: Any) -> Any:
 
 
 def _floats(value: Any, path: str) -> tuple[float, ...]:
-    if type(value) is not list and type(value) is not tuple:
-        raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
-    if len(value) > _MAX_ITEMS:
-        raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+    _check_array(value, path)
     for v in value:
         if type(v) is not float or v - v != 0.0:
             return tuple(_float(x, path) for x in value)
@@ -127,10 +130,7 @@ def _scalars(kind: type, parse: Any) -> Any:
     the item parser, with its precise error, only where one fails."""
 
     def parse_scalars(value: Any, path: str) -> tuple[Any, ...]:
-        if type(value) is not list and type(value) is not tuple:
-            raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
-        if len(value) > _MAX_ITEMS:
-            raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+        _check_array(value, path)
         for v in value:
             if type(v) is not kind or (kind is str and len(v) > 256):
                 return tuple(parse(x, path) for x in value)
@@ -143,17 +143,34 @@ _SCALAR_ARRAYS = {bool: _scalars(bool, _bool), int: _scalars(int, _int), str: _s
 
 
 def _messages(kind: Any, value: Any, path: str) -> tuple[Any, ...]:
-    if type(value) is not list and type(value) is not tuple:
-        raise MessageError(f"{path}: expected an array, got {type(value).__name__}")
-    if len(value) > _MAX_ITEMS:
-        raise MessageError(f"{path}: more than {_MAX_ITEMS} items")
+    _check_array(value, path)
     return tuple([kind._from_map(v, path) for v in value])
 
 
-def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
-    """Source for a per-class ``_from_map(cls, obj, path)``: field by field, inline type
-    checks for scalars, so that decoding a sense frame stays cheap. Any doubt goes to the
-    generic parsers, which raise the precise MessageError."""
+def _records(kind: Any, value: Any, path: str) -> tuple[Any, ...]:
+    """An array of nested messages in the positional layout (see :func:`_generate_parser`)."""
+    _check_array(value, path)
+    return tuple([kind._from_fields(v, path) for v in value])
+
+
+def _arity(cls: Any, value: Any, path: str) -> None:
+    """Say what is wrong with a positional record that is not an array of its fields."""
+    names = ", ".join(f.name for f in fields(cls))
+    expected = f"expected an array of the {len(fields(cls))} fields ({names})"
+    if type(value) is not list and type(value) is not tuple:
+        raise MessageError(f"{path}: {expected}, got {type(value).__name__}")
+    raise MessageError(f"{path}: {expected}, got {len(value)} values")
+
+
+def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) -> Any:
+    """Source for a per-class parser: field by field, inline type checks for scalars, so
+    that decoding a sense frame stays cheap. Any doubt goes to the generic parsers, which
+    raise the precise MessageError.
+
+    The map layout (``positional=False``) gives ``_from_map(cls, obj, path)``: a map of
+    the fields by name. The positional layout gives ``_from_fields(cls, arr, path)``: an
+    array of the fields in declaration order, nested messages as arrays of theirs too.
+    """
     env: dict[str, Any] = {
         "MessageError": MessageError,
         "_float": _float,
@@ -163,23 +180,37 @@ def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
         "_bytes": _bytes,
         "_floats": _floats,
         "_messages": _messages,
+        "_records": _records,
+        "_arity": _arity,
     }
     names = [f.name for f in fields(cls)]
     top = 2 if cls.KIND else 0
-    lines = [
-        "def _from_map(cls, obj, path=''):",
-        "    if type(obj) is not dict:",
-        "        cls._reject(obj, path)",
-        "    try:",
-        *[f"        a{i} = obj[{n!r}]" for i, n in enumerate(names)],
-        "    except KeyError:",
-        "        cls._reject(obj, path)",
-        f"    if len(obj) != {len(names)} + ({top} if not path else 0):",
-        "        cls._reject(obj, path)",
-    ]
+    if positional:
+        lines = [
+            "def _from_fields(cls, obj, path):",
+            f"    if type(obj) is not list or len(obj) != {len(names)}:",
+            "        _arity(cls, obj, path)",
+            f"    {', '.join(f'a{i}' for i in range(len(names)))}, = obj",
+        ]
+    else:
+        lines = [
+            "def _from_map(cls, obj, path=''):",
+            "    if type(obj) is not dict:",
+            "        cls._reject(obj, path)",
+            "    try:",
+            *[f"        a{i} = obj[{n!r}]" for i, n in enumerate(names)],
+            "    except KeyError:",
+            "        cls._reject(obj, path)",
+            f"    if len(obj) != {len(names)} + ({top} if not path else 0):",
+            "        cls._reject(obj, path)",
+        ]
     for i, name in enumerate(names):
         kind = hints[name]
-        where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
+        if positional:
+            where = f"(path + {'.' + name!r})"
+        else:
+            where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
+        item = get_args(kind)[0] if get_origin(kind) is tuple else None
         if kind is float:
             lines += [
                 f"    if type(a{i}) is not float or a{i} - a{i} != 0.0:",
@@ -194,28 +225,26 @@ def _generate_parser(cls: Any, hints: dict[str, Any]) -> Any:
                 f"    if type(a{i}) is not str or len(a{i}) > 256:",
                 f"        _str(a{i}, {where})",
             ]
-        elif get_origin(kind) is tuple and get_args(kind)[0] is float:
+        elif item is float:
             lines += [f"    a{i} = _floats(a{i}, {where})"]
-        elif get_origin(kind) is tuple and get_args(kind)[0] in _SCALAR_ARRAYS:
-            env[f"_p{i}"] = _SCALAR_ARRAYS[get_args(kind)[0]]
+        elif item in _SCALAR_ARRAYS:
+            env[f"_p{i}"] = _SCALAR_ARRAYS[item]
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
-        elif (
-            get_origin(kind) is tuple
-            and isinstance(get_args(kind)[0], type)
-            and issubclass(get_args(kind)[0], Message)
-        ):
-            env[f"_k{i}"] = get_args(kind)[0]
-            lines += [f"    a{i} = _messages(_k{i}, a{i}, {where})"]
+        elif isinstance(item, type) and issubclass(item, Message):
+            env[f"_k{i}"] = item
+            many = "_records" if positional else "_messages"
+            lines += [f"    a{i} = {many}(_k{i}, a{i}, {where})"]
         elif isinstance(kind, type) and issubclass(kind, Message):
             env[f"_k{i}"] = kind
-            lines += [f"    a{i} = _k{i}._from_map(a{i}, {where})"]
+            parse = "_from_fields" if positional else "_from_map"
+            lines += [f"    a{i} = _k{i}.{parse}(a{i}, {where})"]
         else:
             env[f"_p{i}"] = _parser(kind)
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
     args = ", ".join(f"a{i}" for i in range(len(names)))
     lines += [f"    msg = cls({args})", "    msg.check()", "    return msg"]
     exec("\n".join(lines) + "\n", env)  # noqa: S102 - built from field names only
-    return env["_from_map"]
+    return env["_from_fields" if positional else "_from_map"]
 
 
 def _nested_map(value: Message) -> dict[str, Any]:
@@ -238,6 +267,10 @@ class Message:
 
     KIND: ClassVar[str] = ""
     MAX_BIN: ClassVar[int] = 0  # bin values are refused unless a kind carries blobs
+    # The payload's fields as one array ``"f"`` in declaration order, nested messages as
+    # arrays of theirs, instead of maps by name: for the kinds sent for every robot at
+    # every tick, where map keys were most of the bytes and of the decoding time.
+    POSITIONAL: ClassVar[bool] = False
     _fields: ClassVar[tuple[tuple[str, Any, Any], ...]]
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -263,7 +296,14 @@ class Message:
         source = "def _to_map(self):\n    return {" + ", ".join(items) + "}\n"
         exec(source, env)  # noqa: S102 - the source is built from field names only
         cls._to_map = env["_to_map"]  # type: ignore[method-assign]
-        cls._from_map = classmethod(_generate_parser(cls, hints))  # type: ignore[assignment]
+        positional = _generate_parser(cls, hints, positional=True)
+        cls._from_fields = classmethod(positional)  # type: ignore[assignment]
+        cls._to_fields = _generate_fields(cls, hints)  # type: ignore[method-assign]
+        if cls.POSITIONAL:
+            assert cls.KIND, "a positional message is a payload of its own, never nested"
+            cls._from_map = classmethod(_from_envelope)  # type: ignore[assignment]
+        else:
+            cls._from_map = classmethod(_generate_parser(cls, hints))  # type: ignore[assignment]
 
     def check(self) -> None:
         """Range checks beyond types; subclasses raise MessageError."""
@@ -273,6 +313,13 @@ class Message:
 
     @classmethod
     def _from_map(cls: type[M], obj: Any, path: str = "") -> M:  # replaced by _finish
+        raise NotImplementedError
+
+    def _to_fields(self) -> list[Any]:  # replaced per class by _finish
+        raise NotImplementedError
+
+    @classmethod
+    def _from_fields(cls: type[M], obj: Any, path: str) -> M:  # replaced by _finish
         raise NotImplementedError
 
     @classmethod
@@ -290,10 +337,40 @@ class Message:
         raise MessageError(f"{where}: unknown field {extra[0] if extra else '?'!r}")
 
     def encode(self) -> bytes:
-        out = self._to_map()
-        out["_v"] = SCHEMA_VERSION
-        out["_t"] = self.KIND
+        if self.POSITIONAL:
+            out = {"_v": SCHEMA_VERSION, "_t": self.KIND, "f": self._to_fields()}
+        else:
+            out = self._to_map()
+            out["_v"] = SCHEMA_VERSION
+            out["_t"] = self.KIND
         return msgpack.packb(out, use_bin_type=True)
+
+
+def _generate_fields(cls: Any, hints: dict[str, Any]) -> Any:
+    """A per-class ``_to_fields(self)``: the positional layout's array of the fields."""
+    items = []
+    for f in fields(cls):
+        kind = hints[f.name]
+        item = get_args(kind)[0] if get_origin(kind) is tuple else None
+        if isinstance(kind, type) and issubclass(kind, Message):
+            items.append(f"self.{f.name}._to_fields()")
+        elif isinstance(item, type) and issubclass(item, Message):
+            items.append(f"[m._to_fields() for m in self.{f.name}]")
+        else:
+            items.append(f"self.{f.name}")
+    env: dict[str, Any] = {}
+    source = "def _to_fields(self):\n    return [" + ", ".join(items) + "]\n"
+    exec(source, env)  # noqa: S102 - the source is built from field names only
+    return env["_to_fields"]
+
+
+def _from_envelope(cls: Any, obj: Any, path: str = "") -> Any:
+    """A positional payload: ``{"_v", "_t", "f": [fields]}`` (decode checked _v and _t)."""
+    if type(obj) is not dict or "f" not in obj or len(obj) != 3:
+        extra = sorted(str(k) for k in obj if k not in ("_v", "_t", "f"))
+        what = f"unknown field {extra[0]!r}" if extra else 'missing field "f"'
+        raise MessageError(f'{cls.KIND}: {what} (its fields go as one array "f")')
+    return cls._from_fields(obj["f"], cls.KIND)
 
 
 def message(cls: type[M]) -> type[M]:
@@ -504,6 +581,7 @@ class SenseFrame(Message):
     """All of one robot's sensors for one tick: what the agent answers in lockstep."""
 
     KIND = "sense"
+    POSITIONAL = True
     tick: int
     time: float
     odom: Odometry
@@ -541,27 +619,19 @@ def encode_sense_frame(
     in_area, working, points = task
     return _packb(
         {
-            "tick": tick,
-            "time": time,
-            "odom": {"time": time, "x": x, "y": y, "yaw": yaw, "v": v, "w": w},
-            "sonar": {"time": time, "ranges": ranges},
-            "fiducials": {
-                "time": time,
-                "detections": [
-                    {"kind": k, "id": i, "range": r, "bearing": b} for k, i, r, b in detections
-                ],
-            },
-            "power": {
-                "time": time,
-                "resources": RESOURCE_TYPES,
-                "levels": levels,
-                "refilling": refilling,
-            },
-            "task": {"time": time, "in_area": in_area, "working": working, "points": points},
-            "lifetime": lifetime,
-            "deaths": deaths,
             "_v": SCHEMA_VERSION,
             "_t": SenseFrame.KIND,
+            "f": [
+                tick,
+                time,
+                [time, x, y, yaw, v, w],
+                [time, ranges],
+                [time, [[k, i, r, b] for k, i, r, b in detections]],
+                [time, RESOURCE_TYPES, levels, refilling],
+                [time, in_area, working, points],
+                lifetime,
+                deaths,
+            ],
         }
     )
 

@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from swarm.messages import (
+    SCHEMA_VERSION,
     CommandBatch,
     ExchangeQuery,
     SimHealth,
@@ -50,7 +51,7 @@ structures = st.recursive(
 
 
 def _shaped(kind: str, fields: dict) -> bytes:
-    return msgpack.packb({"_v": 1, "_t": kind, **fields}, use_bin_type=True)
+    return msgpack.packb({"_v": SCHEMA_VERSION, "_t": kind, **fields}, use_bin_type=True)
 
 
 @st.composite
@@ -64,7 +65,7 @@ def payloads(draw: st.DrawFn, replays: list[bytes]) -> bytes:
         return msgpack.packb(draw(structures), use_bin_type=True)
     if choice == 2:  # the right kind, fields of the wrong type or value
         kind = draw(st.sampled_from(KINDS))
-        names = ["tick", "time", "v", "w", "on", "robots", "frames", "task", "state", "odom"]
+        names = ["tick", "time", "v", "w", "on", "robots", "frames", "task", "state", "odom", "f"]
         fields = draw(st.dictionaries(st.sampled_from(names), structures, max_size=10))
         return _shaped(kind, fields)
     if choice == 3:  # NaN and infinities where numbers go

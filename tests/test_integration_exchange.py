@@ -15,10 +15,12 @@ import zenoh
 
 from agents.core import initial_thresholds
 from swarm.config import load_config
-from swarm.messages import ExchangeQuery, decode
+from swarm.messages import SCHEMA_VERSION, ExchangeQuery, decode
 from tests.procs import Observer, new_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
+
+V = SCHEMA_VERSION  # of the hand-made payloads below
 
 
 def world_file(
@@ -115,7 +117,7 @@ def hostile_peer(obs: Observer, seen: list):
         b"\x00\x01",
         msgpack.packb(
             {
-                "_v": 1,
+                "_v": V,
                 "_t": "exchange_answer",
                 "tick": 0,
                 "thresholds": [float("nan"), 0.5],
@@ -123,16 +125,16 @@ def hostile_peer(obs: Observer, seen: list):
             }
         ),
         msgpack.packb(
-            {"_v": 1, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 1.5], "expert": 10.0}
+            {"_v": V, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 1.5], "expert": 10.0}
         ),
         msgpack.packb(
-            {"_v": 1, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 0.5], "expert": -3.0}
+            {"_v": V, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 0.5], "expert": -3.0}
         ),
         msgpack.packb(
-            {"_v": 1, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 0.5], "expert": 1e300}
+            {"_v": V, "_t": "exchange_answer", "tick": 0, "thresholds": [0.5, 0.5], "expert": 1e300}
         ),
         msgpack.packb(
-            {"_v": 1, "_t": "exchange_answer", "tick": 0, "thresholds": ["a", 0.5], "expert": 1.0}
+            {"_v": V, "_t": "exchange_answer", "tick": 0, "thresholds": ["a", 0.5], "expert": 1.0}
         ),
     ]
 

@@ -9,8 +9,10 @@ import time
 
 import msgpack
 
-from swarm.messages import SonarGeometry, VelocityCommand, decode
+from swarm.messages import SCHEMA_VERSION, SonarGeometry, VelocityCommand, decode
 from tests.procs import Observer, new_endpoint
+
+V = SCHEMA_VERSION  # of the hand-made payloads below
 
 
 def start_sim(procs, endpoint, world_id, *extra):
@@ -81,8 +83,8 @@ def test_bad_samples_are_dropped_and_counted_never_fatal(procs):
             b"\xc1\xc1\xc1",
             msgpack.packb([1, 2, 3]),
             good_command + b"trailing",
-            msgpack.packb({"_v": 1, "_t": "cmd_vel", "tick": 0, "v": float("nan"), "w": 0.0}),
-            msgpack.packb({"_v": 1, "_t": "cmd_vel", "tick": 0, "v": "fast", "w": 0.0}),
+            msgpack.packb({"_v": V, "_t": "cmd_vel", "tick": 0, "v": float("nan"), "w": 0.0}),
+            msgpack.packb({"_v": V, "_t": "cmd_vel", "tick": 0, "v": "fast", "w": 0.0}),
             msgpack.packb({"_v": 99, "_t": "cmd_vel", "tick": 0, "v": 0.1, "w": 0.0}),
         ]
         # Publish to the agent's sense key only once Zenoh knows its subscription.

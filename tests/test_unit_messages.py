@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import fields
+from typing import get_args, get_type_hints
 
 import msgpack
 import pytest
@@ -98,6 +100,34 @@ def rejects(cls, obj, match: str | None = None) -> None:
         decode(cls, pack(obj))
 
 
+def slot(cls, obj, path):
+    """The container and key of the field at ``path`` (field names, and indices into
+    arrays) in an unpacked payload of ``cls``, in either layout: by name in a map, by
+    position in the ``"f"`` array of a positional kind."""
+    node, kind, keys = (obj["f"] if cls.POSITIONAL else obj), cls, []
+    for step in path:
+        if isinstance(step, int):
+            keys.append(step)
+            kind = get_args(kind)[0]
+        else:
+            names = [f.name for f in fields(kind)]
+            keys.append(names.index(step) if cls.POSITIONAL else step)
+            kind = get_type_hints(kind)[step]
+    for key in keys[:-1]:
+        node = node[key]
+    return node, keys[-1]
+
+
+def set_field(cls, obj, path, value) -> None:
+    node, key = slot(cls, obj, path)
+    node[key] = value
+
+
+# what a decoder says of a field that is missing or unknown, by layout
+MISSING = {False: "missing field", True: "expected an array of the"}
+UNKNOWN = {False: "unknown field 'bogus'", True: "expected an array of the"}
+
+
 # ---- round trips ------------------------------------------------------------------------------
 
 
@@ -128,17 +158,37 @@ def test_decode_any_dispatches_on_kind(kind):
 
 
 def test_wire_format_header_and_nesting():
+    obj = unpack(SAMPLES["fiducials"])
+    assert obj["_v"] == SCHEMA_VERSION == 2
+    assert obj["_t"] == "fiducials"
+    assert obj["detections"][1] == {"kind": "robot", "id": -1, "range": 1.0, "bearing": -3.0}
+    assert "_t" not in obj["detections"][1]
+
+
+def test_sense_frames_are_positional():
+    """A sense frame's fields go as one array in declaration order, nested messages as
+    arrays of theirs: the layout docs/protocol.md gives."""
     obj = unpack(SAMPLES["sense"])
-    assert obj["_v"] == SCHEMA_VERSION == 1
-    assert obj["_t"] == "sense"
-    assert obj["odom"] == {"time": 1.5, "x": 2.0, "y": 3.0, "yaw": -0.5, "v": 0.25, "w": -0.1}
-    assert "_t" not in obj["odom"]
-    assert obj["fiducials"]["detections"][1] == {
-        "kind": "robot",
-        "id": -1,
-        "range": 1.0,
-        "bearing": -3.0,
+    assert obj == {
+        "_v": 2,
+        "_t": "sense",
+        "f": [
+            15,
+            1.5,
+            [1.5, 2.0, 3.0, -0.5, 0.25, -0.1],
+            [1.5, [0.5, 5.0, 1.25]],
+            [1.5, [["station_R", 1, 2.0, 0.5], ["robot", -1, 1.0, -3.0]]],
+            [1.5, ["R", "B"], [0.5, 1.0], [True, False]],
+            [1.5, True, False, 3.0],
+            1.5,
+            0,
+        ],
     }
+
+
+@pytest.mark.parametrize("obj", [{"_v": 2, "_t": "sense"}, {"_v": 2, "_t": "sense", "odom": []}])
+def test_reject_sense_frame_without_its_array(obj):
+    rejects(SenseFrame, obj, "its fields go as one array")
 
 
 def test_decoded_tuples_and_floats():
@@ -183,7 +233,7 @@ def test_reject_trailing_bytes(extra):
         decode_any(data)
 
 
-@pytest.mark.parametrize("version", [0, 2, -1, "1", None, [1]])
+@pytest.mark.parametrize("version", [0, 1, 3, -1, "2", None, [2]])
 def test_reject_wrong_schema_version(version):
     obj = unpack(SAMPLES["clock"])
     obj["_v"] = version
@@ -231,9 +281,11 @@ def test_decode_any_rejects_unknown_kind(kind):
     [(k, f) for k, m in sorted(SAMPLES.items()) for f in m.__dataclass_fields__],
 )
 def test_reject_missing_field(kind, name):
+    cls = type(SAMPLES[kind])
     obj = unpack(SAMPLES[kind])
-    del obj[name]
-    rejects(type(SAMPLES[kind]), obj, "missing field")
+    node, key = slot(cls, obj, (name,))
+    del node[key]
+    rejects(cls, obj, MISSING[cls.POSITIONAL])
 
 
 @pytest.mark.parametrize("kind", sorted(SAMPLES))
@@ -255,21 +307,35 @@ def test_reject_extra_top_level_field(kind):
     ],
 )
 def test_reject_extra_nested_field(kind, path):
+    cls = type(SAMPLES[kind])
     obj = unpack(SAMPLES[kind])
-    node = obj
-    for step in path:
-        node = node[step]
-    node["bogus"] = 0.0
-    rejects(type(SAMPLES[kind]), obj, "unknown field 'bogus'")
+    node, key = slot(cls, obj, path)
+    node = node[key]
+    if isinstance(node, dict):
+        node["bogus"] = 0.0
+    else:
+        node.append(0.0)
+    rejects(cls, obj, UNKNOWN[cls.POSITIONAL])
+
+
+def test_reject_extra_positional_field_at_the_top():
+    obj = unpack(SAMPLES["sense"])
+    obj["f"].append(0)
+    rejects(SenseFrame, obj, r"sense: expected an array of the 9 fields \(tick, time, odom")
 
 
 def test_reject_missing_nested_field():
+    obj = unpack(SAMPLES["fiducials"])
+    del obj["detections"][0]["bearing"]
+    rejects(Fiducials, obj, "missing field 'bearing'")
     obj = unpack(SAMPLES["sense"])
-    del obj["fiducials"]["detections"][0]["bearing"]
-    rejects(SenseFrame, obj, "missing field 'bearing'")
+    node, key = slot(SenseFrame, obj, ("fiducials", "detections", 0))
+    del node[key][3]
+    rejects(SenseFrame, obj, r"sense.fiducials.detections: expected an array of the 4 fields")
     obj = unpack(SAMPLES["sense"])
-    del obj["task"]["points"]
-    rejects(SenseFrame, obj, "missing field 'points'")
+    node, key = slot(SenseFrame, obj, ("task",))
+    del node[key][3]
+    rejects(SenseFrame, obj, r"sense.task: expected .* \(time, in_area, working, points\)")
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
@@ -288,10 +354,7 @@ def test_reject_missing_nested_field():
 )
 def test_reject_non_finite_floats(kind, path, bad):
     obj = unpack(SAMPLES[kind])
-    node = obj
-    for step in path[:-1]:
-        node = node[step]
-    node[path[-1]] = bad
+    set_field(type(SAMPLES[kind]), obj, path, bad)
     rejects(type(SAMPLES[kind]), obj, "finite")
 
 
@@ -321,8 +384,32 @@ def test_reject_non_finite_floats(kind, path, bad):
 )
 def test_reject_wrong_types(kind, name, value):
     obj = unpack(SAMPLES[kind])
-    obj[name] = value
+    set_field(type(SAMPLES[kind]), obj, (name,), value)
     rejects(type(SAMPLES[kind]), obj, "expected")
+
+
+@pytest.mark.parametrize(
+    ("path", "value"),
+    [
+        (("tick",), 1.0),
+        (("odom", "x"), "1.0"),
+        (("odom", "v"), True),
+        (("sonar", "ranges"), 5.0),
+        (("sonar", "ranges", 1), None),
+        (("fiducials", "detections"), {"kind": "robot"}),
+        (("fiducials", "detections", 0), "station_R"),
+        (("fiducials", "detections", 0, "kind"), 1),
+        (("fiducials", "detections", 0, "id"), 1.0),
+        (("power", "resources", 0), 0),
+        (("power", "refilling", 1), 0),
+        (("task", "in_area"), 1),
+        (("deaths",), "0"),
+    ],
+)
+def test_reject_wrong_types_in_a_sense_frame(path, value):
+    obj = unpack(SAMPLES["sense"])
+    set_field(SenseFrame, obj, path, value)
+    rejects(SenseFrame, obj, "expected")
 
 
 @pytest.mark.parametrize(
@@ -347,7 +434,7 @@ def test_reject_power_levels_outside_unit_interval(levels):
     obj["levels"] = levels
     rejects(Power, obj, r"level outside \[0, 1\]")
     nested = unpack(SAMPLES["sense"])
-    nested["power"]["levels"] = levels
+    set_field(SenseFrame, nested, ("power", "levels"), levels)
     rejects(SenseFrame, nested, r"level outside \[0, 1\]")
 
 
@@ -405,7 +492,7 @@ def test_reject_negative_sonar_range(ranges):
     obj["ranges"] = ranges
     rejects(SonarScan, obj, "negative range")
     nested = unpack(SAMPLES["sense"])
-    nested["sonar"]["ranges"] = ranges
+    set_field(SenseFrame, nested, ("sonar", "ranges"), ranges)
     rejects(SenseFrame, nested, "negative range")
 
 
@@ -413,6 +500,9 @@ def test_reject_negative_fiducial_range():
     obj = unpack(FIDS)
     obj["detections"][0]["range"] = -1.0
     rejects(Fiducials, obj, "negative range")
+    nested = unpack(SAMPLES["sense"])
+    set_field(SenseFrame, nested, ("fiducials", "detections", 1, "range"), -1.0)
+    rejects(SenseFrame, nested, "negative range")
 
 
 @pytest.mark.parametrize("state", ["paused", "", "RUNNING"])
