@@ -18,7 +18,7 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from simulator import kernels, step_kernels
+from simulator import frames, kernels, step_kernels
 from simulator.resources import ResourceModel, ResourceStep
 from simulator.robot import clip_command
 from simulator.sensors import (
@@ -42,7 +42,6 @@ from swarm.messages import (
     SonarPose,
     SonarScan,
     TaskState,
-    encode_sense_frame,
 )
 from swarm.pioneer import sonar_poses
 
@@ -134,7 +133,9 @@ class Engine:
         for i in range(n):
             self._place(i, self._free_spawn(exclude=i, placed=i))
         self._read_poses()
-        self._observation: tuple[int, dict[str, np.ndarray]] | None = None
+        # (tick, sense arrays, their lists or None): the current readings, made once
+        self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
+        self._frame_layout = self._make_frame_layout()
         kernels.warm_up()
         step_kernels.warm_up()
 
@@ -149,6 +150,7 @@ class Engine:
         state = dict(self.__dict__)
         state.pop("_batch")  # native buffers, made again on restore
         state.pop("_batch_out")
+        state.pop("_frame_layout")
         state["_observation"] = None
         return state
 
@@ -159,11 +161,15 @@ class Engine:
         engine._map_bodies()
         # checkpoints written before the compiled step kept it as a list
         engine.holding = np.asarray(engine.holding, dtype=bool)
+        engine._frame_layout = engine._make_frame_layout()
         kernels.warm_up()
         step_kernels.warm_up()
         return engine
 
     # ---- construction -------------------------------------------------------------------
+
+    def _make_frame_layout(self) -> frames.FrameLayout:
+        return frames.FrameLayout([(m.kind, m.id) for m in self.arena.markers])
 
     def _build_space(self) -> None:
         space = pymunk.Space()
@@ -371,6 +377,16 @@ class Engine:
 
     # ---- outputs --------------------------------------------------------------------------
 
+    def _sensed(self) -> dict[str, Any]:
+        """:meth:`sense_arrays` of the current state, with ``markers_seen`` (N, M): each
+        marker in the field of view or not (cached per tick)."""
+        if self._observation is not None and self._observation[0] == self.tick:
+            return self._observation[1]
+        arrays = self.sense_arrays()
+        arrays["markers_seen"] = self._in_view(arrays["range"], arrays["bearing"])
+        self._observation = (self.tick, arrays, None)
+        return arrays
+
     def observe(self) -> dict[str, list]:
         """Every robot's readings for the current state, as plain lists (cached per tick).
 
@@ -378,14 +394,15 @@ class Engine:
         Python lists in one go: building each robot's messages from lists is much cheaper
         than indexing arrays.
         """
-        if self._observation is not None and self._observation[0] == self.tick:
-            return self._observation[1]
-        arrays = self.sense_arrays()
+        arrays = self._sensed()
+        assert self._observation is not None
+        if self._observation[2] is not None:
+            return self._observation[2]
         seen_rb = arrays["robots_seen"]
         found = np.column_stack([seen_rb[1], seen_rb[2]]).tolist()
         bounds = np.searchsorted(seen_rb[0], np.arange(len(self.names) + 1)).tolist()
         obs = {
-            "markers_seen": self._in_view(arrays["range"], arrays["bearing"]).tolist(),
+            "markers_seen": arrays["markers_seen"].tolist(),
             "sonar": arrays["sonar"].tolist(),
             "range": arrays["range"].tolist(),
             "bearing": arrays["bearing"].tolist(),
@@ -397,7 +414,7 @@ class Engine:
             "in_task": arrays["in_task"].tolist(),
             "actuator": self.actuator.tolist(),
         }
-        self._observation = (self.tick, obs)
+        self._observation = (self.tick, arrays, obs)
         return obs
 
     def sense_arrays(self) -> dict[str, Any]:
@@ -546,28 +563,27 @@ class Engine:
         )
 
     def encoded_frames(self) -> list[bytes]:
-        """Every robot's encoded :meth:`sense` frame, built straight from the readings."""
-        obs = self.observe()
-        tick, t = self.tick, self.time
-        frames = []
-        for i, life in enumerate(self.lives):
-            in_area = obs["in_task"][i]
-            frames.append(
-                encode_sense_frame(
-                    tick,
-                    t,
-                    obs["pose"][i],
-                    obs["motor"][i],
-                    obs["sonar"][i],
-                    self._detections(obs, i),
-                    obs["levels"][i],
-                    obs["refilling"][i],
-                    (in_area, in_area and obs["actuator"][i], life.points),
-                    life.lifetime,
-                    life.deaths,
-                )
-            )
-        return frames
+        """Every robot's encoded :meth:`sense` frame, in one compiled pass
+        (:mod:`simulator.frames`) from the readings' arrays."""
+        counts = np.array(
+            [(life.life_steps, life.work_steps, life.deaths) for life in self.lives],
+            dtype=np.int64,
+        ).reshape(-1, 3)
+        readings = dict(self._sensed())
+        readings["motor"] = self.motor
+        readings["levels"] = self.resources.levels
+        readings["refilling"] = self.last_step.refilling
+        readings["actuator"] = self.actuator
+        cfg = self.cfg
+        return frames.encode_frames(
+            self._frame_layout,
+            self.tick,
+            self.time,
+            readings,
+            counts[:, 0] * cfg.dt,
+            counts[:, 1] * (cfg.task_area.points_per_s * cfg.dt),
+            counts[:, 2],
+        )
 
     def status(self, i: int) -> RobotStatus:
         life = self.lives[i]

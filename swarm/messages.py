@@ -13,7 +13,6 @@ fields, wrong types, NaN or infinities, values out of range) into a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
@@ -591,52 +590,6 @@ class SenseFrame(Message):
     task: TaskState
     lifetime: float
     deaths: int
-
-
-def encode_sense_frame(
-    tick: int,
-    time: float,
-    pose: Sequence[float],
-    motor: Sequence[float],
-    ranges: Sequence[float],
-    detections: Sequence[tuple[str, int, float, float]],
-    levels: Sequence[float],
-    refilling: Sequence[bool],
-    task: tuple[bool, bool, float],
-    lifetime: float,
-    deaths: int,
-) -> bytes:
-    """The bytes of ``SenseFrame(...).encode()``, built without the nested messages.
-
-    The simulator encodes a frame for every robot at every tick, and building six
-    dataclasses per frame cost more than packing it. ``pose`` is (x, y, yaw), ``motor``
-    (v, w), ``detections`` (kind, id, range, bearing), ``task`` (in_area, working,
-    points); plain Python numbers. tests/test_unit_messages.py checks that the bytes equal
-    the message's own encoding, field order included.
-    """
-    x, y, yaw = pose
-    v, w = motor
-    in_area, working, points = task
-    return _packb(
-        {
-            "_v": SCHEMA_VERSION,
-            "_t": SenseFrame.KIND,
-            "f": [
-                tick,
-                time,
-                [time, x, y, yaw, v, w],
-                [time, ranges],
-                [time, [[k, i, r, b] for k, i, r, b in detections]],
-                [time, RESOURCE_TYPES, levels, refilling],
-                [time, in_area, working, points],
-                lifetime,
-                deaths,
-            ],
-        }
-    )
-
-
-_packb = msgpack.Packer(use_bin_type=True, autoreset=True).pack
 
 
 @message

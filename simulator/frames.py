@@ -1,0 +1,268 @@
+"""Every robot's encoded sense frame in one compiled pass (numba), straight from the
+engine's arrays: the bytes that ``SenseFrame(...).encode()`` gives, with no Python per robot.
+
+msgpack is written as msgpack-python writes it: floats as float64, integers in their
+smallest form, arrays with the shortest header. What does not change from tick to tick
+(the payload's header, the resource names, each marker's kind and id) is packed once by
+msgpack itself and copied. tests/test_unit_sensors.py holds the bytes to the messages' own
+encoding, frame for frame, over hundreds of ticks with deaths, restarts and detections.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+
+import msgpack
+import numpy as np
+
+from simulator.jit import compiled
+from swarm.config import RESOURCE_TYPES
+from swarm.messages import SCHEMA_VERSION, SenseFrame
+
+_BIG_ENDIAN = sys.byteorder == "big"
+_FLOAT = 9  # bytes of a packed float64
+_DETECTION_TAIL = 2 * _FLOAT  # range and bearing after a detection's kind and id
+
+
+def _packed(value: object) -> np.ndarray:
+    return np.frombuffer(msgpack.packb(value, use_bin_type=True), dtype=np.uint8)
+
+
+def _head(value: list, tail: int) -> np.ndarray:
+    """The bytes of ``value`` packed, but its last ``tail`` bytes: a fixed prefix."""
+    return _packed(value)[:-tail].copy()
+
+
+class FrameLayout:
+    """The constant parts of a world's frames, packed once: the payload's header, the
+    resource names, and each detection's head (kind and id) for markers and robots."""
+
+    def __init__(self, markers: Sequence[tuple[str, int]]) -> None:
+        fields = len(SenseFrame.__dataclass_fields__)
+        envelope = {"_v": SCHEMA_VERSION, "_t": SenseFrame.KIND, "f": [None] * fields}
+        self.header = _head(envelope, fields)  # ends with the array header of the fields
+        self.resources = _packed(list(RESOURCE_TYPES))
+        heads = [_head([kind, ident, 0.0, 0.0], _DETECTION_TAIL) for kind, ident in markers]
+        self.marker_heads = np.concatenate([np.zeros(0, np.uint8), *heads])
+        self.marker_starts = np.cumsum([0] + [len(h) for h in heads]).astype(np.int64)
+        self.robot_head = _head(["robot", -1, 0.0, 0.0], _DETECTION_TAIL)
+
+
+@compiled
+def _put_bytes(buf: np.ndarray, p: int, blob: np.ndarray, start: int, end: int) -> int:
+    for k in range(start, end):
+        buf[p] = blob[k]
+        p += 1
+    return p
+
+
+@compiled
+def _put_float(buf: np.ndarray, p: int, x: float, scratch: np.ndarray, big: bool) -> int:
+    """0xcb and the float64, big-endian (msgpack's network order). ``scratch`` is a
+    float64 array of one, viewed as its 8 bytes."""
+    raw = scratch.view(np.uint8)
+    scratch[0] = x
+    buf[p] = 0xCB
+    for k in range(8):
+        buf[p + 1 + k] = raw[k] if big else raw[7 - k]
+    return p + 9
+
+
+@compiled
+def _put_uint(buf: np.ndarray, p: int, x: int, size: int) -> int:
+    for k in range(size):
+        buf[p + k] = (x >> (8 * (size - 1 - k))) & 0xFF
+    return p + size
+
+
+@compiled
+def _put_int(buf: np.ndarray, p: int, x: int) -> int:
+    """An integer in msgpack's smallest form, as msgpack-python packs it."""
+    if 0 <= x < 128:
+        buf[p] = x
+        return p + 1
+    if -32 <= x < 0:
+        buf[p] = x & 0xFF
+        return p + 1
+    if x >= 0:
+        if x < 256:
+            buf[p] = 0xCC
+            return _put_uint(buf, p + 1, x, 1)
+        if x < 65536:
+            buf[p] = 0xCD
+            return _put_uint(buf, p + 1, x, 2)
+        if x < 4294967296:
+            buf[p] = 0xCE
+            return _put_uint(buf, p + 1, x, 4)
+        buf[p] = 0xCF
+        return _put_uint(buf, p + 1, x, 8)
+    if x >= -128:
+        buf[p] = 0xD0
+        return _put_uint(buf, p + 1, x, 1)
+    if x >= -32768:
+        buf[p] = 0xD1
+        return _put_uint(buf, p + 1, x, 2)
+    if x >= -2147483648:
+        buf[p] = 0xD2
+        return _put_uint(buf, p + 1, x, 4)
+    buf[p] = 0xD3
+    return _put_uint(buf, p + 1, x, 8)
+
+
+@compiled
+def _put_array(buf: np.ndarray, p: int, n: int) -> int:
+    if n < 16:
+        buf[p] = 0x90 | n
+        return p + 1
+    if n < 65536:
+        buf[p] = 0xDC
+        return _put_uint(buf, p + 1, n, 2)
+    buf[p] = 0xDD
+    return _put_uint(buf, p + 1, n, 4)
+
+
+@compiled
+def _put_bool(buf: np.ndarray, p: int, x: bool) -> int:
+    buf[p] = 0xC3 if x else 0xC2
+    return p + 1
+
+
+@compiled
+def _encode(
+    header: np.ndarray,
+    resources: np.ndarray,
+    marker_heads: np.ndarray,
+    marker_starts: np.ndarray,
+    robot_head: np.ndarray,
+    tick: int,
+    time: float,
+    pose: np.ndarray,
+    motor: np.ndarray,
+    sonar: np.ndarray,
+    markers_seen: np.ndarray,
+    marker_range: np.ndarray,
+    marker_bearing: np.ndarray,
+    seen_i: np.ndarray,
+    seen_range: np.ndarray,
+    seen_bearing: np.ndarray,
+    levels: np.ndarray,
+    refilling: np.ndarray,
+    in_task: np.ndarray,
+    actuator: np.ndarray,
+    lifetime: np.ndarray,
+    points: np.ndarray,
+    deaths: np.ndarray,
+    big: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    n, sonars = sonar.shape
+    markers = marker_range.shape[1]
+    resource_count = levels.shape[1]
+    head_max = max(len(robot_head), 1)
+    for j in range(markers):
+        head_max = max(head_max, marker_starts[j + 1] - marker_starts[j])
+    detection = head_max + 2 * 9 + 1
+    fixed = len(header) + len(resources) + 40 * 9 + 9 * sonars + 10 * resource_count + 40
+    size = n * fixed + (n * markers + len(seen_i)) * detection
+    buf = np.empty(size, dtype=np.uint8)
+    offsets = np.empty(n + 1, dtype=np.int64)
+    scratch = np.empty(1, dtype=np.float64)
+    p = 0
+    row = 0  # next row of the robots seen (sorted by the robot that sees)
+    for i in range(n):
+        offsets[i] = p
+        p = _put_bytes(buf, p, header, 0, len(header))
+        p = _put_int(buf, p, tick)
+        p = _put_float(buf, p, time, scratch, big)
+        p = _put_array(buf, p, 6)  # odom
+        p = _put_float(buf, p, time, scratch, big)
+        for k in range(3):
+            p = _put_float(buf, p, pose[i, k], scratch, big)
+        for k in range(2):
+            p = _put_float(buf, p, motor[i, k], scratch, big)
+        p = _put_array(buf, p, 2)  # sonar
+        p = _put_float(buf, p, time, scratch, big)
+        p = _put_array(buf, p, sonars)
+        for k in range(sonars):
+            p = _put_float(buf, p, sonar[i, k], scratch, big)
+        p = _put_array(buf, p, 2)  # fiducials: markers, then robots
+        p = _put_float(buf, p, time, scratch, big)
+        first = row
+        while row < len(seen_i) and seen_i[row] == i:
+            row += 1
+        count = row - first
+        for j in range(markers):
+            if markers_seen[i, j]:
+                count += 1
+        p = _put_array(buf, p, count)
+        for j in range(markers):
+            if markers_seen[i, j]:
+                p = _put_bytes(buf, p, marker_heads, marker_starts[j], marker_starts[j + 1])
+                p = _put_float(buf, p, marker_range[i, j], scratch, big)
+                p = _put_float(buf, p, marker_bearing[i, j], scratch, big)
+        for r in range(first, row):
+            p = _put_bytes(buf, p, robot_head, 0, len(robot_head))
+            p = _put_float(buf, p, seen_range[r], scratch, big)
+            p = _put_float(buf, p, seen_bearing[r], scratch, big)
+        p = _put_array(buf, p, 4)  # power
+        p = _put_float(buf, p, time, scratch, big)
+        p = _put_bytes(buf, p, resources, 0, len(resources))
+        p = _put_array(buf, p, resource_count)
+        for k in range(resource_count):
+            p = _put_float(buf, p, levels[i, k], scratch, big)
+        p = _put_array(buf, p, resource_count)
+        for k in range(resource_count):
+            p = _put_bool(buf, p, refilling[i, k])
+        p = _put_array(buf, p, 4)  # task
+        p = _put_float(buf, p, time, scratch, big)
+        p = _put_bool(buf, p, in_task[i])
+        p = _put_bool(buf, p, in_task[i] and actuator[i])
+        p = _put_float(buf, p, points[i], scratch, big)
+        p = _put_float(buf, p, lifetime[i], scratch, big)
+        p = _put_int(buf, p, deaths[i])
+    offsets[n] = p
+    return buf[:p], offsets
+
+
+def encode_frames(
+    layout: FrameLayout,
+    tick: int,
+    time: float,
+    arrays: dict[str, np.ndarray],
+    lifetime: np.ndarray,
+    points: np.ndarray,
+    deaths: np.ndarray,
+) -> list[bytes]:
+    """Every robot's encoded frame. ``arrays`` are :meth:`Engine.sense_arrays`' plus
+    ``markers_seen``, ``motor``, ``levels``, ``refilling`` and ``actuator``; ``lifetime``,
+    ``points`` and ``deaths`` one value per robot."""
+    seen_i, seen_range, seen_bearing = arrays["robots_seen"]
+    buf, offsets = _encode(
+        layout.header,
+        layout.resources,
+        layout.marker_heads,
+        layout.marker_starts,
+        layout.robot_head,
+        tick,
+        time,
+        arrays["pose"],
+        arrays["motor"],
+        arrays["sonar"],
+        arrays["markers_seen"],
+        arrays["range"],
+        arrays["bearing"],
+        seen_i,
+        seen_range,
+        seen_bearing,
+        arrays["levels"],
+        arrays["refilling"],
+        arrays["in_task"],
+        arrays["actuator"],
+        lifetime,
+        points,
+        deaths,
+        _BIG_ENDIAN,
+    )
+    data = buf.tobytes()
+    bounds = offsets.tolist()
+    return [data[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
