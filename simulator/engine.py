@@ -119,6 +119,7 @@ class Engine:
             np.zeros(n, bool),
             np.zeros(n, bool),
             np.zeros(n, bool),
+            np.zeros(0, np.int64),
         )
         self._build_space()
         m = self.model
@@ -224,6 +225,10 @@ class Engine:
         # bytes (pymunk 7), which was +28% of the simulator's memory over a 4-hour soak.
         self._batch = pymunk.batch.Buffer()
         self._batch_out = pymunk.batch.Buffer()
+        # The bodies' velocities to set, written in place each substep: the out buffer
+        # reads this array's memory (bound once here, never resized).
+        self._velocities = np.zeros((len(row), 3))
+        self._batch_out.set_float_buf(self._velocities)
 
     def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
         """A random free pose: clear of walls, stations, the task area and other robots."""
@@ -267,22 +272,20 @@ class Engine:
         self.yaw[i] = yaw
 
     def _space_state(self, fields: pymunk.batch.BodyFields, width: int) -> np.ndarray:
+        """Every body's ``fields``, one row each: a view, valid until the next call."""
         buf = self._batch
         buf.clear()
         pymunk.batch.get_space_bodies(self.space, fields, buf)
-        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, width).copy()
+        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, width)
 
     def _drive_controls(self) -> None:
         """Each control body moves at the robot's wheel speeds along the body's heading;
         every other body keeps its velocity (the batch setter writes all of them)."""
         state = self._space_state(_ANGLE_AND_VELOCITIES, 4)
-        velocities = step_kernels.control_velocities(
-            state, self._body_rows, self._control_rows, self.motor
+        step_kernels.control_velocities(
+            state, self._body_rows, self._control_rows, self.motor, self._velocities
         )
-        out = self._batch_out
-        out.clear()
-        out.set_float_buf(velocities.tobytes())
-        pymunk.batch.set_space_bodies(self.space, _VELOCITIES, out)
+        pymunk.batch.set_space_bodies(self.space, _VELOCITIES, self._batch_out)
 
     def _read_poses(self) -> None:
         state = self._space_state(_POSE, 3)[self._body_rows]
@@ -346,8 +349,8 @@ class Engine:
                 life.total_work_steps += 1
         self.tick += 1
         events: list[tuple[int, RobotEvent]] = []
-        for i in np.flatnonzero(step.died):
-            events.extend(self._die_and_restart(int(i)))
+        for i in step.dead.tolist():
+            events.extend(self._die_and_restart(i))
         self._observation = None
         return events
 
@@ -537,7 +540,12 @@ class Engine:
     def _in_view(self, rng: np.ndarray, bearing: np.ndarray) -> np.ndarray:
         """Whether the fiducial finder sees what is at this range and bearing."""
         half_fov = math.radians(self.model.fiducial_fov_deg) / 2 + 1e-9
-        return (rng <= self.model.fiducial_range) & (bearing >= -half_fov) & (bearing <= half_fov)
+        return step_kernels.in_view(
+            np.ascontiguousarray(rng, dtype=float),
+            np.ascontiguousarray(bearing, dtype=float),
+            float(self.model.fiducial_range),
+            half_fov,
+        )
 
     def power(self, i: int) -> Power:
         obs = self.observe()

@@ -18,6 +18,7 @@ class ResourceStep:
     in_task: np.ndarray  # (N,) bool
     working: np.ndarray  # (N,) bool
     died: np.ndarray  # (N,) bool
+    dead: np.ndarray  # (D,) the indices of those who died
 
 
 class ResourceModel:
@@ -45,13 +46,15 @@ class ResourceModel:
         return (d**2).sum(-1) <= self._station_r2[None, :]
 
     def in_task_area(self, pos: np.ndarray) -> np.ndarray:
-        return ((pos - self._task_xy) ** 2).sum(-1) <= self._task_r2
+        """(N,) bool: robot centre within the task area."""
+        pos = np.ascontiguousarray(pos, dtype=float).reshape(-1, 2)
+        return step_kernels.within(pos, self._task_xy, float(self._task_r2))
 
     def step(self, pos: np.ndarray, actuator: np.ndarray, dt: float) -> ResourceStep:
         """Consume, refill, and report deaths (a level reached 0) for one step."""
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
-        refilling, in_task, working, died = step_kernels.resources(
+        refilling, in_task, working, died, dead = step_kernels.resources(
             np.ascontiguousarray(pos, dtype=float),
             np.ascontiguousarray(actuator, dtype=bool),
             self.levels,
@@ -63,7 +66,7 @@ class ResourceModel:
             float(self._task_r2),
             float(dt),
         )
-        return ResourceStep(refilling, in_task, working, died)
+        return ResourceStep(refilling, in_task, working, died, dead)
 
     def restart(self, index: int) -> None:
         self.levels[index] = self.cfg.resources.initial_level

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 def box_segments(pos: np.ndarray, yaw: np.ndarray, length: float, width: float) -> np.ndarray:
@@ -68,6 +67,9 @@ def neighbour_pairs(pos: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarr
     if len(pos) < 2:
         empty = np.zeros(0, dtype=np.intp)
         return empty, empty
+    # imported here: only the numpy reference uses it, and it costs a process 0.2 s
+    from scipy.spatial import cKDTree
+
     pairs = cKDTree(pos).query_pairs(reach, output_type="ndarray")
     i = np.concatenate([pairs[:, 0], pairs[:, 1]])
     j = np.concatenate([pairs[:, 1], pairs[:, 0]])

@@ -59,12 +59,17 @@ def motors(
 
 @compiled
 def control_velocities(
-    state: np.ndarray, body_rows: np.ndarray, control_rows: np.ndarray, motor: np.ndarray
-) -> np.ndarray:
-    """The (velocity x, velocity y, angular velocity) of every body of the space, from its
-    (angle, vx, vy, w) rows ``state``: each robot's control body moves at its wheel speeds
-    along its body's heading, every other body keeps its velocity."""
-    out = np.ascontiguousarray(state[:, 1:])
+    state: np.ndarray,
+    body_rows: np.ndarray,
+    control_rows: np.ndarray,
+    motor: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """Write into ``out`` (B, 3) the (velocity x, velocity y, angular velocity) of every
+    body of the space, from its (angle, vx, vy, w) rows ``state``: each robot's control
+    body moves at its wheel speeds along its body's heading, every other body keeps its
+    velocity."""
+    out[:, :] = state[:, 1:]
     for i in range(body_rows.shape[0]):
         a = state[body_rows[i], 0]
         v = motor[i, 0]
@@ -72,7 +77,29 @@ def control_velocities(
         out[row, 0] = v * math.cos(a)
         out[row, 1] = v * math.sin(a)
         out[row, 2] = motor[i, 1]
-    return out
+
+
+@compiled
+def within(pos: np.ndarray, centre: np.ndarray, radius2: float) -> np.ndarray:
+    """(N,) bool: each position within the circle, as ``((pos - centre) ** 2).sum(-1) <=
+    radius2`` says."""
+    n = pos.shape[0]
+    inside = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        dx, dy = pos[i, 0] - centre[0], pos[i, 1] - centre[1]
+        inside[i] = dx * dx + dy * dy <= radius2
+    return inside
+
+
+@compiled
+def in_view(rng: np.ndarray, bearing: np.ndarray, reach: float, half_fov: float) -> np.ndarray:
+    """Whether a fiducial finder sees what is at each range and bearing (any shape):
+    ``(rng <= reach) & (bearing >= -half_fov) & (bearing <= half_fov)``."""
+    flat_r, flat_b = rng.ravel(), bearing.ravel()
+    seen = np.zeros(flat_r.shape[0], dtype=np.bool_)
+    for k in range(flat_r.shape[0]):
+        seen[k] = flat_r[k] <= reach and -half_fov <= flat_b[k] <= half_fov
+    return seen.reshape(rng.shape)
 
 
 @compiled
@@ -87,9 +114,10 @@ def resources(
     task_xy: np.ndarray,
     task_r2: float,
     dt: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One step of :class:`simulator.resources.ResourceModel`: ``levels`` (N, R) in place,
-    and (refilling (N, R), in_task (N,), working (N,), died (N,)).
+    and (refilling (N, R), in_task (N,), working (N,), died (N,), the indices of those who
+    died).
 
     A robot whose centre is within a station's radius gains that station's ``gain`` row
     per second; every robot consumes ``consumption`` per second; levels stay in [0, 1]; a
@@ -119,7 +147,7 @@ def resources(
         dx, dy = x - task_xy[0], y - task_xy[1]
         in_task[i] = dx * dx + dy * dy <= task_r2
         working[i] = in_task[i] and actuator[i]
-    return refilling, in_task, working, died
+    return refilling, in_task, working, died, np.flatnonzero(died)
 
 
 _warm = False
@@ -133,7 +161,9 @@ def warm_up() -> None:
     motor = np.zeros((1, 2))
     motors(motor, np.ones((1, 2)), np.zeros(1), 0.0, 2.0, 0.1, 0.2, np.zeros(1, dtype=np.bool_))
     rows = np.zeros(1, dtype=np.intp)
-    control_velocities(np.zeros((2, 4)), rows, rows + 1, motor)
+    control_velocities(np.zeros((2, 4)), rows, rows + 1, motor, np.zeros((2, 3)))
+    within(np.zeros((1, 2)), np.zeros(2), 1.0)
+    in_view(np.zeros((1, 2)), np.zeros((1, 2)), 1.0, 1.0)  # markers (N, M)
     resources(
         np.zeros((1, 2)),
         np.zeros(1, dtype=np.bool_),

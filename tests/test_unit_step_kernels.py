@@ -97,8 +97,8 @@ def test_control_velocities_match_numpy(drawn):
     expected[control_rows, 1] = motor[:, 0] * np.cos(a)
     expected[control_rows, 2] = motor[:, 0] * np.sin(a)
     expected[control_rows, 3] = motor[:, 1]
-    got = step_kernels.control_velocities(state, body_rows, control_rows, motor)
-    assert got.flags.c_contiguous
+    got = np.full((len(state), 3), np.nan)
+    step_kernels.control_velocities(state, body_rows, control_rows, motor, got)
     assert np.array_equal(got, expected[:, 1:])
 
 
@@ -149,3 +149,25 @@ def test_resources_match_numpy(state):
     assert np.array_equal(step.in_task, expected[2])
     assert np.array_equal(step.working, expected[3])
     assert np.array_equal(step.died, expected[4])
+    assert step.dead.tolist() == np.flatnonzero(expected[4]).tolist()
+    assert np.array_equal(model.in_task_area(pos), expected[2])
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.integers(0, 12).flatmap(
+        lambda n: st.tuples(
+            hnp.arrays(float, (n, 3), elements=st.floats(0.0, 10.0)),
+            hnp.arrays(
+                float, (n, 3), elements=st.floats(-math.pi, math.pi) | st.sampled_from([1.0, -1.0])
+            ),
+        )
+    )
+)
+def test_in_view_matches_numpy(drawn):
+    rng, bearing = drawn
+    reach, half_fov = 8.0, 1.0  # bearings of exactly +-1.0 sit on the edge
+    expected = (rng <= reach) & (bearing >= -half_fov) & (bearing <= half_fov)
+    assert np.array_equal(step_kernels.in_view(rng, bearing, reach, half_fov), expected)
+    flat = step_kernels.in_view(rng.ravel(), bearing.ravel(), reach, half_fov)
+    assert np.array_equal(flat, expected.ravel())
