@@ -9,6 +9,7 @@ keeps the two in step through :data:`KEYS`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 ROOT = "swarm"
 
@@ -217,15 +218,20 @@ class WorldKeys:
     def robot_of(self, key: str) -> str | None:
         """The robot name in a ``.../robot/NAME/...``, ``.../agent/NAME/...`` or
         ``.../alive/agent/NAME`` key of this world, else None."""
-        head = self.prefix + "/"
-        if not key.startswith(head):
-            return None
-        parts = key[len(head) :].split("/")
-        if len(parts) >= 2 and parts[0] in ("robot", "agent"):
-            return parts[1]
-        if len(parts) == 3 and parts[0] == "alive" and parts[1] in ("agent", "robot"):
-            return parts[2]
+        return _robot_of(self.prefix, key)
+
+
+@lru_cache(maxsize=4096)  # every sample's key is looked up; a world has few of them
+def _robot_of(prefix: str, key: str) -> str | None:
+    head = prefix + "/"
+    if not key.startswith(head):
         return None
+    parts = key[len(head) :].split("/")
+    if len(parts) >= 2 and parts[0] in ("robot", "agent"):
+        return parts[1]
+    if len(parts) == 3 and parts[0] == "alive" and parts[1] in ("agent", "robot"):
+        return parts[2]
+    return None
 
 
 @dataclass(frozen=True)

@@ -241,7 +241,10 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
             env[f"_p{i}"] = _parser(kind)
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
     args = ", ".join(f"a{i}" for i in range(len(names)))
-    lines += [f"    msg = cls({args})", "    msg.check()", "    return msg"]
+    lines += [f"    msg = cls({args})"]
+    if cls.check is not Message.check:  # most kinds have no range checks: skip the call
+        lines += ["    msg.check()"]
+    lines += ["    return msg"]
     exec("\n".join(lines) + "\n", env)  # noqa: S102 - built from field names only
     return env["_from_fields" if positional else "_from_map"]
 
