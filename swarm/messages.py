@@ -161,6 +161,46 @@ def _arity(cls: Any, value: Any, path: str) -> None:
     raise MessageError(f"{path}: {expected}, got {len(value)} values")
 
 
+_SCALARS = (float, int, bool, str)
+
+
+def _scalar_check(var: str, kind: Any, where: str, indent: str) -> list[str]:
+    """Source lines that check the scalar ``var`` inline and, on any doubt, hand it to
+    the generic parser, which raises the precise MessageError."""
+    if kind is float:
+        test, fix = f"type({var}) is not float or {var} - {var} != 0.0", f"{var} = _float"
+    elif kind is str:
+        test, fix = f"type({var}) is not str or len({var}) > 256", "_str"
+    else:
+        test, fix = f"type({var}) is not {kind.__name__}", f"_{kind.__name__}"
+    return [f"{indent}if {test}:", f"{indent}    {fix}({var}, {where})"]
+
+
+def _inline_records(i: int, item: Any, where: str, env: dict[str, Any]) -> list[str]:
+    """Source lines that parse field ``a{i}``, an array of positional records of
+    ``item`` whose fields are all scalars, in one loop with no call per record."""
+    record = [f.name for f in fields(item)]
+    kinds = get_type_hints(item)
+    env[f"_k{i}"] = item
+    unpack = ", ".join(f"r{k}" for k in range(len(record)))
+    lines = [
+        f"    if type(a{i}) is not list or len(a{i}) > {_MAX_ITEMS}:",
+        f"        _check_array(a{i}, {where})",
+        f"    items{i} = []",
+        f"    for rec in a{i}:",
+        f"        if type(rec) is not list or len(rec) != {len(record)}:",
+        f"            _arity(_k{i}, rec, {where})",
+        f"        {unpack}, = rec",
+    ]
+    for k, name in enumerate(record):
+        lines += _scalar_check(f"r{k}", kinds[name], f"({where} + {'.' + name!r})", "        ")
+    lines += [f"        one = _k{i}({unpack})"]
+    if item.check is not Message.check:
+        lines += ["        one.check()"]
+    lines += [f"        items{i}.append(one)", f"    a{i} = tuple(items{i})"]
+    return lines
+
+
 def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) -> Any:
     """Source for a per-class parser: field by field, inline type checks for scalars, so
     that decoding a sense frame stays cheap. Any doubt goes to the generic parsers, which
@@ -181,6 +221,7 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
         "_messages": _messages,
         "_records": _records,
         "_arity": _arity,
+        "_check_array": _check_array,
     }
     names = [f.name for f in fields(cls)]
     top = 2 if cls.KIND else 0
@@ -210,25 +251,20 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
         else:
             where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
         item = get_args(kind)[0] if get_origin(kind) is tuple else None
-        if kind is float:
-            lines += [
-                f"    if type(a{i}) is not float or a{i} - a{i} != 0.0:",
-                f"        a{i} = _float(a{i}, {where})",
-            ]
-        elif kind is int:
-            lines += [f"    if type(a{i}) is not int:", f"        _int(a{i}, {where})"]
-        elif kind is bool:
-            lines += [f"    if type(a{i}) is not bool:", f"        _bool(a{i}, {where})"]
-        elif kind is str:
-            lines += [
-                f"    if type(a{i}) is not str or len(a{i}) > 256:",
-                f"        _str(a{i}, {where})",
-            ]
+        if kind in _SCALARS:
+            lines += _scalar_check(f"a{i}", kind, where, "    ")
         elif item is float:
             lines += [f"    a{i} = _floats(a{i}, {where})"]
         elif item in _SCALAR_ARRAYS:
             env[f"_p{i}"] = _SCALAR_ARRAYS[item]
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
+        elif (
+            positional
+            and isinstance(item, type)
+            and issubclass(item, Message)
+            and all(get_type_hints(item)[f.name] in _SCALARS for f in fields(item))
+        ):
+            lines += _inline_records(i, item, where, env)
         elif isinstance(item, type) and issubclass(item, Message):
             env[f"_k{i}"] = item
             many = "_records" if positional else "_messages"
