@@ -344,20 +344,24 @@ class SimDriver(StopOnSignal):
                 streams["task_state"].put(e.task_state(i).encode())
             if face.sense.matching:
                 face.sense.put(frames[i])
-        batch = SenseBatch(e.tick, e.time, e.names, tuple(frames)).encode()
+        self._tick_frames = (e.tick, e.time, frames)
         if self.batch_pub.matching:
-            self.batch_pub.put(batch)
-        self._tick_frames = (frames, batch)
+            self.batch_pub.put(self._batch_of_tick())
 
     def _resend(self, robots: set[str]) -> None:
         """This tick's frames again, to the robots still awaited."""
-        frames, batch = self._tick_frames
+        frames = self._tick_frames[2]
         for name in robots:
             face = self.faces[self.engine.index[name]]
             if face.sense.refresh():
                 face.sense.put(frames[self.engine.index[name]])
         if self.batch_pub.refresh():
-            self.batch_pub.put(batch)
+            self.batch_pub.put(self._batch_of_tick())
+
+    def _batch_of_tick(self) -> bytes:
+        """This tick's frames as one sense batch, for hosts of several robots."""
+        tick, time, frames = self._tick_frames
+        return SenseBatch(tick, time, self.engine.names, tuple(frames)).encode()
 
     def _publish_status(self) -> None:
         for i, face in enumerate(self.faces):

@@ -139,6 +139,7 @@ class Engine:
         self._frame_layout = self._make_frame_layout()
         kernels.warm_up()
         step_kernels.warm_up()
+        frames.warm_up()
 
     @property
     def time(self) -> float:
@@ -165,6 +166,7 @@ class Engine:
         engine._frame_layout = engine._make_frame_layout()
         kernels.warm_up()
         step_kernels.warm_up()
+        frames.warm_up()
         return engine
 
     # ---- construction -------------------------------------------------------------------

@@ -266,3 +266,31 @@ def encode_frames(
     data = buf.tobytes()
     bounds = offsets.tolist()
     return [data[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
+
+
+_warm = False
+
+
+def warm_up() -> None:
+    """Compile the encoder (or load it from numba's cache) now, once per process, so
+    that a world's first tick does not pay for it."""
+    global _warm
+    if _warm:
+        return
+    layout = FrameLayout([("task", 1)])
+    one = np.zeros((1, 2))
+    arrays = {
+        "robots_seen": (np.zeros(0, np.int64), np.zeros(0), np.zeros(0)),
+        "pose": np.zeros((1, 3)),
+        "motor": one,
+        "sonar": one,
+        "markers_seen": np.ones((1, 1), dtype=bool),
+        "range": np.zeros((1, 1)),
+        "bearing": np.zeros((1, 1)),
+        "levels": one,
+        "refilling": np.zeros((1, 2), dtype=bool),
+        "in_task": np.zeros(1, dtype=bool),
+        "actuator": np.zeros(1, dtype=bool),
+    }
+    encode_frames(layout, 0, 0.0, arrays, np.zeros(1), np.zeros(1), np.zeros(1, np.int64))
+    _warm = True

@@ -10,10 +10,11 @@ def sensor_kernel_compiled():
     """Compile the simulator's kernels once (or load them from numba's cache) before any
     test starts: in a fresh clone, simulator processes started in parallel would
     otherwise each compile them at the same time, a few seconds of CPU each."""
-    from simulator import kernels, step_kernels
+    from simulator import frames, kernels, step_kernels
 
     kernels.warm_up()
     step_kernels.warm_up()
+    frames.warm_up()
 
 
 @pytest.fixture

@@ -16,7 +16,14 @@ import atheris
 
 # Not the compiled kernels, nor numba: numba compiles a kernel from its bytecode, which
 # must be Python's own, and none of them handles a received sample.
-COMPILED = ["simulator.kernels", "simulator.step_kernels", "simulator.jit", "numba", "llvmlite"]
+COMPILED = [
+    "simulator.kernels",
+    "simulator.step_kernels",
+    "simulator.frames",
+    "simulator.jit",
+    "numba",
+    "llvmlite",
+]
 with atheris.instrument_imports(exclude=COMPILED):
     from agents.behaviors import Sonars
     from agents.core import AgentCore, agent_rng
