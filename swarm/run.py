@@ -115,7 +115,9 @@ class SwarmRun:
         self.keys = WorldKeys(options.world_id)
         self.names = cfg.world.names()
         self.metrics = Metrics(self.names, cfg.world.dt, options.out / "metrics.csv")
-        self.inbox = Inbox()
+        # The books' samples wait for the monitor's next look (at most 0.25 s): waking it
+        # for each one cost an in-process run a fifth of its speed (swarm.transport.Inbox).
+        self.inbox = Inbox(quiet=("status", "telemetry", "event", "exchange"))
         self.drops = DropCounter(log)
         self.children: list[Part] = []
         self.stop_requested = False
@@ -349,12 +351,15 @@ class SwarmRun:
             item = self.inbox.get(timeout=0.25)
             if item is not None:
                 self._handle(item)
+                for queued in self.inbox.drain():  # the checks above once per batch
+                    self._handle(queued)
             if progress is not None:
                 progress.update(self.metrics)
             if self.metrics.sim_time >= next_report:
                 self.metrics.flush()  # rows to the file: memory stays flat however long
-                log.info("simulated %.0f s", self.metrics.sim_time)
-                next_report += REPORT_EVERY_S
+                while self.metrics.sim_time >= next_report:  # a batch may pass several
+                    log.info("simulated %.0f s", next_report)
+                    next_report += REPORT_EVERY_S
         self._collect_the_end()
 
     def _collect_the_end(self) -> None:

@@ -12,7 +12,8 @@ import json
 import queue
 import signal
 import socket
-from collections.abc import Callable, Sequence
+from collections import deque
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -155,16 +156,24 @@ class Inbox:
     Zenoh runs callbacks on its own threads; they only enqueue. The owner's thread takes
     items with :meth:`get`, which blocks without polling and can be woken by :meth:`wake`
     (for a signal or a stop request).
+
+    Items of a ``quiet`` tag do not wake the owner: they wait, in order, for its next
+    :meth:`get`, which returns them before anything else. For an owner that only keeps
+    the books (the monitor of ``swarm run``): in process, waking it for every sample
+    handed the interpreter's lock to it hundreds of times a second, which cost an
+    in-process run a fifth of its speed.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, quiet: Collection[str] = ()) -> None:
         self._queue: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
+        self._quiet_tags = frozenset(quiet)
+        self._quiet: deque[Inbound] = deque()  # appends and pops are thread-safe
         # In process, the parts that feed this inbox may run in its owner's thread: this
         # is called before the owner waits on an empty inbox (see agents/scheduler.py).
         self.on_idle: Callable[[], None] | None = None
 
     def callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
-        put = self._queue.put
+        put = self._quiet.append if tag in self._quiet_tags else self._queue.put
         delete = zenoh.SampleKind.DELETE
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -175,7 +184,10 @@ class Inbox:
         return on_sample
 
     def put(self, item: Inbound) -> None:
-        self._queue.put(item)
+        if item.tag in self._quiet_tags:
+            self._quiet.append(item)
+        else:
+            self._queue.put(item)
 
     def wake(self, tag: str = "wake") -> None:
         self._queue.put(Inbound(tag, "", b"", True))
@@ -183,6 +195,8 @@ class Inbox:
     def drain(self) -> list[Inbound]:
         """Everything queued right now, without blocking."""
         items = []
+        while self._quiet:
+            items.append(self._quiet.popleft())
         while True:
             try:
                 items.append(self._queue.get_nowait())
@@ -195,12 +209,14 @@ class Inbox:
             self.on_idle()
 
     def get(self, timeout: float | None = None) -> Inbound | None:
+        if self._quiet:
+            return self._quiet.popleft()
         if self.on_idle is not None and self._queue.empty():
             self.on_idle()
         try:
             return self._queue.get(timeout=timeout)
         except queue.Empty:
-            return None
+            return self._quiet.popleft() if self._quiet else None
 
 
 class StopOnSignal:
