@@ -62,6 +62,14 @@ _POSE = _FIELDS.ANGLE | _FIELDS.POSITION
 DENSE_MAX = 16
 
 
+def load_kernels() -> None:
+    """Compile the engine's kernels (or load them from numba's cache) once per process,
+    so that no tick pays for it."""
+    kernels.warm_up()
+    step_kernels.warm_up()
+    frames.warm_up()
+
+
 def _wrap(angle: float) -> float:
     """An angle in [-pi, pi)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
@@ -137,9 +145,7 @@ class Engine:
         # (tick, sense arrays, their lists or None): the current readings, made once
         self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
         self._frame_layout = self._make_frame_layout()
-        kernels.warm_up()
-        step_kernels.warm_up()
-        frames.warm_up()
+        load_kernels()
 
     @property
     def time(self) -> float:
@@ -164,9 +170,7 @@ class Engine:
         # checkpoints written before the compiled step kept it as a list
         engine.holding = np.asarray(engine.holding, dtype=bool)
         engine._frame_layout = engine._make_frame_layout()
-        kernels.warm_up()
-        step_kernels.warm_up()
-        frames.warm_up()
+        load_kernels()
         return engine
 
     # ---- construction -------------------------------------------------------------------

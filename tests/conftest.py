@@ -10,11 +10,9 @@ def sensor_kernel_compiled():
     """Compile the simulator's kernels once (or load them from numba's cache) before any
     test starts: in a fresh clone, simulator processes started in parallel would
     otherwise each compile them at the same time, a few seconds of CPU each."""
-    from simulator import frames, kernels, step_kernels
+    from simulator.engine import load_kernels
 
-    kernels.warm_up()
-    step_kernels.warm_up()
-    frames.warm_up()
+    load_kernels()
 
 
 @pytest.fixture
