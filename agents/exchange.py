@@ -103,6 +103,7 @@ class KnowledgeExchange:
         self.answered: set[tuple[int, bytes]] = set()
         self.death_pending = False
         self.cells: dict[tuple[int, int], Any] = {}  # cell -> its queryable
+        self._cells_span: tuple[tuple[int, int], tuple[int, int]] | None = None  # of cells
         self.all_queryable = bus.queryable(
             world.exchange_all, self._on_query_for(world.exchange_all)
         )
@@ -140,7 +141,9 @@ class KnowledgeExchange:
             self.snapshots[frame.tick] = snap
             while len(self.snapshots) > SNAPSHOTS_KEPT:
                 self.snapshots.popitem(last=False)
-            self.answered = {a for a in self.answered if a[0] > frame.tick - SNAPSHOTS_KEPT}
+            if self.answered:
+                oldest = frame.tick - SNAPSHOTS_KEPT
+                self.answered = {a for a in self.answered if a[0] > oldest}
             self.lock.notify_all()
         self._move_to(snap.x, snap.y)
 
@@ -239,6 +242,9 @@ class KnowledgeExchange:
         before the old ones go, so that the cell we stand in is never left undeclared."""
         m = CELL_MARGIN
         lo, hi = self._cell(x - m, y - m), self._cell(x + m, y + m)
+        if (lo, hi) == self._cells_span:
+            return  # the same cells as at the last tick
+        self._cells_span = (lo, hi)
         wanted = {(i, j) for i in range(lo[0], hi[0] + 1) for j in range(lo[1], hi[1] + 1)}
         for cell in sorted(wanted - self.cells.keys()):
             key = self.world.exchange_cell(*cell)
@@ -300,6 +306,7 @@ class KnowledgeExchange:
         for queryable in self.cells.values():
             queryable.undeclare()
         self.cells = {}
+        self._cells_span = None
         if self in self.local.members:
             self.local.members.remove(self)
         self.all_queryable.undeclare()

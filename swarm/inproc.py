@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import threading
+import weakref
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -51,6 +52,7 @@ class InprocNetwork:
         self._tokens: dict[int, tuple[str, InprocBus]] = {}
         self._queryables: dict[int, tuple[str, QueryHandler, InprocBus]] = {}
         self._by_key: dict[str, list[tuple[Inbox, str]]] = {}
+        self._publishers: weakref.WeakSet[_InprocPublisher] = weakref.WeakSet()
 
     def open(self, name: str = "inproc") -> InprocBus:
         return InprocBus(self, name)
@@ -61,14 +63,28 @@ class InprocNetwork:
         with self._lock:
             sid = next(self._ids)
             self._subscribers[sid] = (pattern, inbox, tag)
-            self._by_key = {}
+            self._subscriptions_changed()
 
         def remove() -> None:
             with self._lock:
                 self._subscribers.pop(sid, None)
-                self._by_key = {}
+                self._subscriptions_changed()
 
         return _Declared(remove)
+
+    def _subscriptions_changed(self) -> None:
+        """Forget the matches, and give every publisher its subscribers anew (call with
+        the lock held): so that a publisher's ``put`` and ``matching`` look nothing up."""
+        self._by_key = {}
+        for publisher in list(self._publishers):
+            publisher._targets = self.subscribers_for(publisher.key)
+            publisher.matching = bool(publisher._targets)
+
+    def _add_publisher(self, key: str) -> _InprocPublisher:
+        with self._lock:
+            publisher = _InprocPublisher(key, self.subscribers_for(key))
+            self._publishers.add(publisher)
+        return publisher
 
     def subscribers_for(self, key: str) -> list[tuple[Inbox, str]]:
         found = self._by_key.get(key)
@@ -148,20 +164,20 @@ class InprocNetwork:
 
 
 class _InprocPublisher:
-    def __init__(self, network: InprocNetwork, key: str) -> None:
-        self.key = key
-        self._network = network
+    """Its subscribers are kept up to date by the network (see
+    :meth:`InprocNetwork._subscriptions_changed`)."""
 
-    @property
-    def matching(self) -> bool:
-        return bool(self._network.subscribers_for(self.key))
+    def __init__(self, key: str, targets: list[tuple[Inbox, str]]) -> None:
+        self.key = key
+        self._targets = targets
+        self.matching = bool(targets)
 
     def refresh(self) -> bool:
         return self.matching
 
     def put(self, payload: bytes) -> None:
         key = self.key
-        for inbox, tag in self._network.subscribers_for(key):
+        for inbox, tag in self._targets:
             inbox.put(Inbound(tag, key, payload, True))
 
     def undeclare(self) -> None:
@@ -181,7 +197,7 @@ class InprocBus:
         return entity
 
     def publisher(self, key: str, *, express: bool = False) -> _InprocPublisher:
-        return _InprocPublisher(self.network, key)
+        return self.network._add_publisher(key)
 
     def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
         return self._keep(self.network._add_subscriber(pattern, inbox, tag))

@@ -176,28 +176,93 @@ def _scalar_check(var: str, kind: Any, where: str, indent: str) -> list[str]:
     return [f"{indent}if {test}:", f"{indent}    {fix}({var}, {where})"]
 
 
-def _inline_records(i: int, item: Any, where: str, env: dict[str, Any]) -> list[str]:
-    """Source lines that parse field ``a{i}``, an array of positional records of
-    ``item`` whose fields are all scalars, in one loop with no call per record."""
+def _inline_records(var: str, item: Any, where: str, env: dict[str, Any]) -> list[str]:
+    """Source lines that parse ``var``, an array of positional records of ``item`` whose
+    fields are all scalars, in one loop with no call per record."""
     record = [f.name for f in fields(item)]
     kinds = get_type_hints(item)
-    env[f"_k{i}"] = item
+    env[f"_k_{var}"] = item
     unpack = ", ".join(f"r{k}" for k in range(len(record)))
     lines = [
-        f"    if type(a{i}) is not list or len(a{i}) > {_MAX_ITEMS}:",
-        f"        _check_array(a{i}, {where})",
-        f"    items{i} = []",
-        f"    for rec in a{i}:",
-        f"        if type(rec) is not list or len(rec) != {len(record)}:",
-        f"            _arity(_k{i}, rec, {where})",
-        f"        {unpack}, = rec",
+        f"if type({var}) is not list or len({var}) > {_MAX_ITEMS}:",
+        f"    _check_array({var}, {where})",
+        f"items_{var} = []",
+        f"for rec in {var}:",
+        f"    if type(rec) is not list or len(rec) != {len(record)}:",
+        f"        _arity(_k_{var}, rec, {where})",
+        f"    {unpack}, = rec",
     ]
     for k, name in enumerate(record):
-        lines += _scalar_check(f"r{k}", kinds[name], f"({where} + {'.' + name!r})", "        ")
-    lines += [f"        one = _k{i}({unpack})"]
+        lines += _scalar_check(f"r{k}", kinds[name], f"({where} + {'.' + name!r})", "    ")
+    lines += [f"    one = _k_{var}({unpack})"]
     if item.check is not Message.check:
-        lines += ["        one.check()"]
-    lines += [f"        items{i}.append(one)", f"    a{i} = tuple(items{i})"]
+        lines += ["    one.check()"]
+    lines += [f"    items_{var}.append(one)", f"{var} = tuple(items_{var})"]
+    return lines
+
+
+def _inline_array(var: str, item: Any, where: str, env: dict[str, Any]) -> list[str]:
+    """Source lines that parse ``var``, an array of scalars, in one loop of type checks;
+    where one fails, the array parser raises the precise MessageError (or converts ints
+    to floats)."""
+    if item is float:
+        env["_floats"] = _floats
+        test, fix = "type(v) is not float or v - v != 0.0", "_floats"
+    else:
+        fix = f"_p_{var}"
+        env[fix] = _SCALAR_ARRAYS[item]
+        test = f"type(v) is not {item.__name__}"
+        if item is str:
+            test += " or len(v) > 256"
+    return [
+        f"if type({var}) is not list or len({var}) > {_MAX_ITEMS}:",
+        f"    _check_array({var}, {where})",
+        f"for v in {var}:",
+        f"    if {test}:",
+        f"        {var} = {fix}({var}, {where})",
+        "        break",
+        "else:",
+        f"    {var} = tuple({var})",
+    ]
+
+
+def _scalar_only(kind: Any) -> bool:
+    return all(get_type_hints(kind)[f.name] in _SCALARS for f in fields(kind))
+
+
+def _positional_lines(var: str, cls: Any, path: str, env: dict[str, Any]) -> list[str]:
+    """Source lines that turn ``var``, the array of ``cls``'s fields, into a ``cls``: every
+    nested message, array and check inline, with no call but the constructors'."""
+    names = [f.name for f in fields(cls)]
+    hints = get_type_hints(cls)
+    env[f"_k_{var}"] = cls
+    parts = [f"{var}_{i}" for i in range(len(names))]
+    lines = [
+        f"if type({var}) is not list or len({var}) != {len(names)}:",
+        f"    _arity(_k_{var}, {var}, {path})",
+        f"{', '.join(parts)}, = {var}",
+    ]
+    for part, name in zip(parts, names):
+        kind = hints[name]
+        where = f"({path} + {'.' + name!r})"
+        item = get_args(kind)[0] if get_origin(kind) is tuple else None
+        if kind in _SCALARS:
+            lines += _scalar_check(part, kind, where, "")
+        elif item is float or item in _SCALAR_ARRAYS:
+            lines += _inline_array(part, item, where, env)
+        elif isinstance(item, type) and issubclass(item, Message) and _scalar_only(item):
+            lines += _inline_records(part, item, where, env)
+        elif isinstance(item, type) and issubclass(item, Message):
+            env[f"_k_{part}"] = item
+            lines += [f"{part} = _records(_k_{part}, {part}, {where})"]
+        elif isinstance(kind, type) and issubclass(kind, Message):
+            lines += _positional_lines(part, kind, where, env)
+        else:
+            env[f"_p_{part}"] = _parser(kind)
+            lines += [f"{part} = _p_{part}({part}, {where})"]
+    lines += [f"{var} = _k_{var}({', '.join(parts)})"]
+    if cls.check is not Message.check:  # most kinds have no range checks: skip the call
+        lines += [f"{var}.check()"]
     return lines
 
 
@@ -208,7 +273,8 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
 
     The map layout (``positional=False``) gives ``_from_map(cls, obj, path)``: a map of
     the fields by name. The positional layout gives ``_from_fields(cls, arr, path)``: an
-    array of the fields in declaration order, nested messages as arrays of theirs too.
+    array of the fields in declaration order, nested messages as arrays of theirs too,
+    all parsed in one function (:func:`_positional_lines`).
     """
     env: dict[str, Any] = {
         "MessageError": MessageError,
@@ -223,33 +289,28 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
         "_arity": _arity,
         "_check_array": _check_array,
     }
+    if positional:
+        body = _positional_lines("obj", cls, "path", env)
+        source = "def _from_fields(cls, obj, path):\n"
+        source += "".join(f"    {line}\n" for line in [*body, "return obj"])
+        exec(source, env)  # noqa: S102 - built from field names only
+        return env["_from_fields"]
     names = [f.name for f in fields(cls)]
     top = 2 if cls.KIND else 0
-    if positional:
-        lines = [
-            "def _from_fields(cls, obj, path):",
-            f"    if type(obj) is not list or len(obj) != {len(names)}:",
-            "        _arity(cls, obj, path)",
-            f"    {', '.join(f'a{i}' for i in range(len(names)))}, = obj",
-        ]
-    else:
-        lines = [
-            "def _from_map(cls, obj, path=''):",
-            "    if type(obj) is not dict:",
-            "        cls._reject(obj, path)",
-            "    try:",
-            *[f"        a{i} = obj[{n!r}]" for i, n in enumerate(names)],
-            "    except KeyError:",
-            "        cls._reject(obj, path)",
-            f"    if len(obj) != {len(names)} + ({top} if not path else 0):",
-            "        cls._reject(obj, path)",
-        ]
+    lines = [
+        "def _from_map(cls, obj, path=''):",
+        "    if type(obj) is not dict:",
+        "        cls._reject(obj, path)",
+        "    try:",
+        *[f"        a{i} = obj[{n!r}]" for i, n in enumerate(names)],
+        "    except KeyError:",
+        "        cls._reject(obj, path)",
+        f"    if len(obj) != {len(names)} + ({top} if not path else 0):",
+        "        cls._reject(obj, path)",
+    ]
     for i, name in enumerate(names):
         kind = hints[name]
-        if positional:
-            where = f"(path + {'.' + name!r})"
-        else:
-            where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
+        where = f"(path + {'.' + name!r} if path else {cls.KIND + '.' + name!r})"
         item = get_args(kind)[0] if get_origin(kind) is tuple else None
         if kind in _SCALARS:
             lines += _scalar_check(f"a{i}", kind, where, "    ")
@@ -258,21 +319,12 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
         elif item in _SCALAR_ARRAYS:
             env[f"_p{i}"] = _SCALAR_ARRAYS[item]
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
-        elif (
-            positional
-            and isinstance(item, type)
-            and issubclass(item, Message)
-            and all(get_type_hints(item)[f.name] in _SCALARS for f in fields(item))
-        ):
-            lines += _inline_records(i, item, where, env)
         elif isinstance(item, type) and issubclass(item, Message):
             env[f"_k{i}"] = item
-            many = "_records" if positional else "_messages"
-            lines += [f"    a{i} = {many}(_k{i}, a{i}, {where})"]
+            lines += [f"    a{i} = _messages(_k{i}, a{i}, {where})"]
         elif isinstance(kind, type) and issubclass(kind, Message):
             env[f"_k{i}"] = kind
-            parse = "_from_fields" if positional else "_from_map"
-            lines += [f"    a{i} = _k{i}.{parse}(a{i}, {where})"]
+            lines += [f"    a{i} = _k{i}._from_map(a{i}, {where})"]
         else:
             env[f"_p{i}"] = _parser(kind)
             lines += [f"    a{i} = _p{i}(a{i}, {where})"]
@@ -282,7 +334,7 @@ def _generate_parser(cls: Any, hints: dict[str, Any], positional: bool = False) 
         lines += ["    msg.check()"]
     lines += ["    return msg"]
     exec("\n".join(lines) + "\n", env)  # noqa: S102 - built from field names only
-    return env["_from_fields" if positional else "_from_map"]
+    return env["_from_map"]
 
 
 def _nested_map(value: Message) -> dict[str, Any]:
@@ -562,12 +614,14 @@ class Power(Message):
     refilling: tuple[bool, ...]
 
     def check(self) -> None:
-        _require(
-            len(self.levels) == len(self.resources) == len(self.refilling) == len(RESOURCE_TYPES),
-            f"power: expected one level and one refilling flag for each of {RESOURCE_TYPES}",
-        )
         levels = self.levels
-        _require(min(levels) >= 0.0 and max(levels) <= 1.0, "power: level outside [0, 1]")
+        if not len(levels) == len(self.resources) == len(self.refilling) == len(RESOURCE_TYPES):
+            raise MessageError(_POWER_COUNTS)
+        if min(levels) < 0.0 or max(levels) > 1.0:
+            raise MessageError("power: level outside [0, 1]")
+
+
+_POWER_COUNTS = f"power: expected one level and one refilling flag for each of {RESOURCE_TYPES}"
 
 
 @message
