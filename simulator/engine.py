@@ -50,6 +50,7 @@ TRACTION_MU = 0.5  # wheel-floor sliding friction coefficient
 HOLD_MU = 0.8  # static friction of a robot whose motors hold it still
 SUBSTEPS = 2
 RAYS_PER_CONE = 1  # Stage's sonar default: one ray along the cone's axis
+SENSE_INPUTS = 11  # of Engine._sensing, for kernels.sense; the task area follows
 WALL_CLEARANCE = 0.35
 CORNER_RADIUS = 0.08  # a spawn point keeps this far from the walls
 _FIELDS = pymunk.batch.BodyFields
@@ -145,6 +146,7 @@ class Engine:
         # (tick, sense arrays, their lists or None): the current readings, made once
         self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
         self._frame_layout = self._make_frame_layout()
+        self._sensing = (RAYS_PER_CONE, self._make_sensing())
         load_kernels()
 
     @property
@@ -159,6 +161,7 @@ class Engine:
         state.pop("_batch")  # native buffers, made again on restore
         state.pop("_batch_out")
         state.pop("_frame_layout")
+        state.pop("_sensing")
         state["_observation"] = None
         return state
 
@@ -170,6 +173,7 @@ class Engine:
         # checkpoints written before the compiled step kept it as a list
         engine.holding = np.asarray(engine.holding, dtype=bool)
         engine._frame_layout = engine._make_frame_layout()
+        engine._sensing = (RAYS_PER_CONE, engine._make_sensing())
         load_kernels()
         return engine
 
@@ -177,6 +181,35 @@ class Engine:
 
     def _make_frame_layout(self) -> frames.FrameLayout:
         return frames.FrameLayout([(m.kind, m.id) for m in self.arena.markers])
+
+    def _sensors(self) -> tuple:
+        """:meth:`_make_sensing`'s, made again if RAYS_PER_CONE changed (tests patch it)."""
+        if self._sensing[0] != RAYS_PER_CONE:
+            self._sensing = (RAYS_PER_CONE, self._make_sensing())
+        return self._sensing[1]
+
+    def _make_sensing(self) -> tuple:
+        """The sensors' fixed inputs, in :func:`simulator.kernels.sense`'s order after the
+        poses, then the task area's centre and squared radius."""
+        m = self.model
+        spread = np.zeros(0)
+        if RAYS_PER_CONE > 1:
+            cone = math.radians(m.sonar_cone_deg)
+            spread = np.linspace(-cone / 2, cone / 2, RAYS_PER_CONE)
+        return (
+            np.ascontiguousarray(self.sonar_pose, dtype=float),
+            spread,
+            np.ascontiguousarray(self.arena.walls, dtype=float),
+            np.ascontiguousarray(self.arena.marker_xy, dtype=float),
+            float(m.length),
+            float(m.width),
+            float(m.sonar_min),
+            float(m.sonar_max),
+            float(self.sonar_reach),
+            float(m.fiducial_range),
+            math.radians(m.fiducial_fov_deg) / 2 + 1e-9,
+            *self.resources.task_area(),
+        )
 
     def _build_space(self) -> None:
         space = pymunk.Space()
@@ -329,7 +362,12 @@ class Engine:
         """Advance one step; return the death and restart events it caused."""
         dt = self.cfg.dt
         m = self.model
-        changed = step_kernels.motors(
+        # The motors, then the first substep's control velocities, in one call.
+        changed = step_kernels.motors_and_controls(
+            self._space_state(_ANGLE_AND_VELOCITIES, 4),
+            self._body_rows,
+            self._control_rows,
+            self._velocities,
             self.motor,
             self.target,
             self.last_command,
@@ -342,8 +380,11 @@ class Engine:
         for i in changed.tolist():
             self._set_traction(i, bool(self.holding[i]))
         sub = dt / SUBSTEPS
-        for _ in range(SUBSTEPS):
-            self._drive_controls()
+        for substep in range(SUBSTEPS):
+            if substep:
+                self._drive_controls()
+            else:
+                pymunk.batch.set_space_bodies(self.space, _VELOCITIES, self._batch_out)
             self.space.step(sub)
         self._read_poses()
         step = self.resources.step(self.pos, self.actuator, dt)
@@ -434,25 +475,10 @@ class Engine:
         One compiled pass (:func:`simulator.kernels.sense`); :meth:`sense_arrays_numpy`
         is the reference it is tested against.
         """
-        m = self.model
-        spread = np.zeros(0)
-        if RAYS_PER_CONE > 1:
-            cone = math.radians(m.sonar_cone_deg)
-            spread = np.linspace(-cone / 2, cone / 2, RAYS_PER_CONE)
         sonar, rng, bearing, seen_i, seen_r, seen_b, pose = kernels.sense(
             np.ascontiguousarray(self.pos, dtype=float),
             np.ascontiguousarray(self.yaw, dtype=float),
-            np.ascontiguousarray(self.sonar_pose, dtype=float),
-            spread,
-            np.ascontiguousarray(self.arena.walls, dtype=float),
-            np.ascontiguousarray(self.arena.marker_xy, dtype=float),
-            float(m.length),
-            float(m.width),
-            float(m.sonar_min),
-            float(m.sonar_max),
-            float(self.sonar_reach),
-            float(m.fiducial_range),
-            math.radians(m.fiducial_fov_deg) / 2 + 1e-9,
+            *self._sensors()[:SENSE_INPUTS],
         )
         return {
             "sonar": sonar,
@@ -577,26 +603,30 @@ class Engine:
         )
 
     def encoded_frames(self) -> list[bytes]:
-        """Every robot's encoded :meth:`sense` frame, in one compiled pass
-        (:mod:`simulator.frames`) from the readings' arrays."""
+        """Every robot's encoded :meth:`sense` frame: the sensors read and the frames
+        written in one compiled call (:func:`simulator.frames.sense_and_encode_frames`),
+        which is what :meth:`sense_arrays` reads, frame for frame."""
         counts = np.array(
             [(life.life_steps, life.work_steps, life.deaths) for life in self.lives],
             dtype=np.int64,
         ).reshape(-1, 3)
-        readings = dict(self._sensed())
-        readings["motor"] = self.motor
-        readings["levels"] = self.resources.levels
-        readings["refilling"] = self.last_step.refilling
-        readings["actuator"] = self.actuator
         cfg = self.cfg
-        return frames.encode_frames(
+        return frames.sense_and_encode_frames(
             self._frame_layout,
+            self._sensors(),
             self.tick,
             self.time,
-            readings,
-            counts[:, 0] * cfg.dt,
-            counts[:, 1] * (cfg.task_area.points_per_s * cfg.dt),
-            counts[:, 2],
+            self.pos,
+            self.yaw,
+            (
+                self.motor,
+                self.resources.levels,
+                self.last_step.refilling,
+                self.actuator,
+                counts[:, 0] * cfg.dt,
+                counts[:, 1] * (cfg.task_area.points_per_s * cfg.dt),
+                counts[:, 2],
+            ),
         )
 
     def status(self, i: int) -> RobotStatus:

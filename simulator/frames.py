@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import msgpack
 import numpy as np
 
+from simulator import kernels, step_kernels
 from simulator.jit import compiled
 from swarm.config import RESOURCE_TYPES
 from swarm.messages import SCHEMA_VERSION, SenseFrame
@@ -224,20 +225,104 @@ def _encode(
     return buf[:p], offsets
 
 
-def encode_frames(
-    layout: FrameLayout,
+@compiled
+def _sense_and_encode(
+    pos: np.ndarray,
+    yaw: np.ndarray,
+    sonar_pose: np.ndarray,
+    spread: np.ndarray,
+    walls: np.ndarray,
+    marker_xy: np.ndarray,
+    length: float,
+    width: float,
+    sonar_min: float,
+    sonar_max: float,
+    sonar_reach: float,
+    fiducial_range: float,
+    half_fov: float,
+    task_xy: np.ndarray,
+    task_r2: float,
+    header: np.ndarray,
+    resources: np.ndarray,
+    marker_heads: np.ndarray,
+    marker_starts: np.ndarray,
+    robot_head: np.ndarray,
     tick: int,
     time: float,
-    arrays: dict[str, np.ndarray],
+    motor: np.ndarray,
+    levels: np.ndarray,
+    refilling: np.ndarray,
+    actuator: np.ndarray,
     lifetime: np.ndarray,
     points: np.ndarray,
     deaths: np.ndarray,
+    big: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The sensors (:func:`simulator.kernels.sense`, the task area and the field of view,
+    as :meth:`Engine.sense_arrays` calls them) and :func:`_encode`, in one call."""
+    sonar, rng, bearing, seen_i, seen_r, seen_b, pose = kernels.sense(
+        pos,
+        yaw,
+        sonar_pose,
+        spread,
+        walls,
+        marker_xy,
+        length,
+        width,
+        sonar_min,
+        sonar_max,
+        sonar_reach,
+        fiducial_range,
+        half_fov,
+    )
+    in_task = step_kernels.within(pos, task_xy, task_r2)
+    markers_seen = step_kernels.in_view(rng, bearing, fiducial_range, half_fov)
+    return _encode(
+        header,
+        resources,
+        marker_heads,
+        marker_starts,
+        robot_head,
+        tick,
+        time,
+        pose,
+        motor,
+        sonar,
+        markers_seen,
+        rng,
+        bearing,
+        seen_i,
+        seen_r,
+        seen_b,
+        levels,
+        refilling,
+        in_task,
+        actuator,
+        lifetime,
+        points,
+        deaths,
+        big,
+    )
+
+
+def sense_and_encode_frames(
+    layout: FrameLayout,
+    sensing: tuple,
+    tick: int,
+    time: float,
+    pos: np.ndarray,
+    yaw: np.ndarray,
+    readings: tuple[np.ndarray, ...],
 ) -> list[bytes]:
-    """Every robot's encoded frame. ``arrays`` are :meth:`Engine.sense_arrays`' plus
-    ``markers_seen``, ``motor``, ``levels``, ``refilling`` and ``actuator``; ``lifetime``,
-    ``points`` and ``deaths`` one value per robot."""
-    seen_i, seen_range, seen_bearing = arrays["robots_seen"]
-    buf, offsets = _encode(
+    """Every robot's encoded frame, its sensors read in the same compiled call: what
+    :func:`encode_frames` gives for :meth:`Engine.sense_arrays`, with one call instead of
+    four. ``sensing`` is :meth:`Engine.sensing`'s (the sensors' fixed inputs, and the
+    task area); ``readings`` are the motor, levels, refilling, actuator, lifetime,
+    points and deaths arrays."""
+    buf, offsets = _sense_and_encode(
+        pos,
+        yaw,
+        *sensing,
         layout.header,
         layout.resources,
         layout.marker_heads,
@@ -245,24 +330,13 @@ def encode_frames(
         layout.robot_head,
         tick,
         time,
-        arrays["pose"],
-        arrays["motor"],
-        arrays["sonar"],
-        arrays["markers_seen"],
-        arrays["range"],
-        arrays["bearing"],
-        seen_i,
-        seen_range,
-        seen_bearing,
-        arrays["levels"],
-        arrays["refilling"],
-        arrays["in_task"],
-        arrays["actuator"],
-        lifetime,
-        points,
-        deaths,
+        *readings,
         _BIG_ENDIAN,
     )
+    return _split(buf, offsets)
+
+
+def _split(buf: np.ndarray, offsets: np.ndarray) -> list[bytes]:
     data = buf.tobytes()
     bounds = offsets.tolist()
     return [data[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
@@ -273,24 +347,25 @@ _warm = False
 
 def warm_up() -> None:
     """Compile the encoder (or load it from numba's cache) now, once per process, so
-    that a world's first tick does not pay for it."""
+    that a world's first tick does not pay for it. The argument types are the Engine's."""
     global _warm
     if _warm:
         return
     layout = FrameLayout([("task", 1)])
-    one = np.zeros((1, 2))
-    arrays = {
-        "robots_seen": (np.zeros(0, np.int64), np.zeros(0), np.zeros(0)),
-        "pose": np.zeros((1, 3)),
-        "motor": one,
-        "sonar": one,
-        "markers_seen": np.ones((1, 1), dtype=bool),
-        "range": np.zeros((1, 1)),
-        "bearing": np.zeros((1, 1)),
-        "levels": one,
-        "refilling": np.zeros((1, 2), dtype=bool),
-        "in_task": np.zeros(1, dtype=bool),
-        "actuator": np.zeros(1, dtype=bool),
-    }
-    encode_frames(layout, 0, 0.0, arrays, np.zeros(1), np.zeros(1), np.zeros(1, np.int64))
+    sensing = (
+        np.array([[0.22, 0.0, 0.0], [0.0, 0.19, 1.5]]),
+        np.zeros(0),
+        np.array([[[0.0, 0.0], [50.0, 0.0]], [[50.0, 0.0], [50.0, 40.0]]]),
+        np.array([[0.0, 3.0]]),
+        *(0.44, 0.38, 0.0, 5.0, 5.5, 8.0, 3.2),
+        np.array([5.0, 5.0]),
+        1.0,
+    )
+    two = np.zeros((2, 2))
+    no = np.zeros(2, dtype=bool)
+    readings = (two, two + 0.5, np.zeros((2, 2), dtype=bool), no, np.zeros(2), np.zeros(2))
+    pos, yaw = np.array([[1.0, 1.0], [1.5, 1.2]]), np.zeros(2)
+    sense_and_encode_frames(
+        layout, sensing, 0, 0.0, pos, yaw, (*readings, np.zeros(2, dtype=np.int64))
+    )
     _warm = True

@@ -45,6 +45,10 @@ class ResourceModel:
         d = pos[:, None, :] - self._station_xy[None, :, :]
         return (d**2).sum(-1) <= self._station_r2[None, :]
 
+    def task_area(self) -> tuple[np.ndarray, float]:
+        """The task area's centre (2,) and squared radius."""
+        return self._task_xy, float(self._task_r2)
+
     def in_task_area(self, pos: np.ndarray) -> np.ndarray:
         """(N,) bool: robot centre within the task area."""
         pos = np.ascontiguousarray(pos, dtype=float).reshape(-1, 2)

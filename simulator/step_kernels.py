@@ -80,6 +80,28 @@ def control_velocities(
 
 
 @compiled
+def motors_and_controls(
+    state: np.ndarray,
+    body_rows: np.ndarray,
+    control_rows: np.ndarray,
+    out: np.ndarray,
+    motor: np.ndarray,
+    target: np.ndarray,
+    last_command: np.ndarray,
+    now: float,
+    stale_after: float,
+    limit_v: float,
+    limit_w: float,
+    holding: np.ndarray,
+) -> np.ndarray:
+    """:func:`motors`, then :func:`control_velocities` for the new wheel speeds, in one
+    call: the first substep of a step. Returns :func:`motors`' indices."""
+    changed = motors(motor, target, last_command, now, stale_after, limit_v, limit_w, holding)
+    control_velocities(state, body_rows, control_rows, motor, out)
+    return changed
+
+
+@compiled
 def within(pos: np.ndarray, centre: np.ndarray, radius2: float) -> np.ndarray:
     """(N,) bool: each position within the circle, as ``((pos - centre) ** 2).sum(-1) <=
     radius2`` says."""
@@ -162,6 +184,20 @@ def warm_up() -> None:
     motors(motor, np.ones((1, 2)), np.zeros(1), 0.0, 2.0, 0.1, 0.2, np.zeros(1, dtype=np.bool_))
     rows = np.zeros(1, dtype=np.intp)
     control_velocities(np.zeros((2, 4)), rows, rows + 1, motor, np.zeros((2, 3)))
+    motors_and_controls(
+        np.zeros((2, 4)),
+        rows,
+        rows + 1,
+        np.zeros((2, 3)),
+        motor,
+        np.ones((1, 2)),
+        np.zeros(1),
+        0.0,
+        2.0,
+        0.1,
+        0.2,
+        np.zeros(1, dtype=np.bool_),
+    )
     within(np.zeros((1, 2)), np.zeros(2), 1.0)
     in_view(np.zeros((1, 2)), np.zeros((1, 2)), 1.0, 1.0)  # markers (N, M)
     resources(

@@ -197,11 +197,10 @@ class Inbox:
         items = []
         while self._quiet:
             items.append(self._quiet.popleft())
-        while True:
-            try:
-                items.append(self._queue.get_nowait())
-            except queue.Empty:
-                return items
+        queued = self._queue
+        while not queued.empty():  # only the owner takes: what is there stays there
+            items.append(queued.get_nowait())
+        return items
 
     def idle(self) -> None:
         """Let the parts run that wait for this inbox's owner (nothing over Zenoh)."""
