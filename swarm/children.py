@@ -15,6 +15,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarm.cores import pin
+
 log = logging.getLogger("swarm.run")
 
 STOP_GRACE_S = 15.0
@@ -102,7 +104,14 @@ def child_env() -> dict[str, str]:
     return env
 
 
-def start_child(name: str, args: list[str], logs: Path, robots: tuple[str, ...] = ()) -> Child:
+def start_child(
+    name: str,
+    args: list[str],
+    logs: Path,
+    robots: tuple[str, ...] = (),
+    cores: set[int] | None = None,
+) -> Child:
+    """Start ``python -m swarm ARGS``; ``cores``: the cores it stays on (swarm.cores)."""
     logs.mkdir(parents=True, exist_ok=True)
     path = logs / f"{name}.log"
     with path.open("wb") as fh:
@@ -114,6 +123,7 @@ def start_child(name: str, args: list[str], logs: Path, robots: tuple[str, ...] 
             start_new_session=True,
             env=child_env(),
         )
+    pin(proc.pid, cores)  # before the interpreter is up and starts any thread
     return Child(name, proc, path, robots)
 
 

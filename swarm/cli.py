@@ -288,6 +288,14 @@ def run(
             "to 10 robots, else one host per core).",
         ),
     ] = None,
+    pin_cores: Annotated[
+        bool,
+        typer.Option(
+            help="Keep the simulator and each agent process on cores of their own (over "
+            "Zenoh, with two cores or more): a lockstep tick is a relay, and each part then "
+            "finds its caches as it left them."
+        ),
+    ] = True,
     log_level: LogLevelOpt = "warning",
 ) -> None:
     """Start a simulator and agent processes on loopback; write summary.json, metrics.csv
@@ -325,6 +333,7 @@ def run(
         record=record_to,
         transport=transport,
         agents_per_process=agents_per_process or default_agents_per_process(len(cfg.world.names())),
+        pin_cores=pin_cores,
         # Only in process: making the parts imports the simulator (and numba).
         inproc=(
             inproc_parts(cfg, mode, seed, world_id, duration, parse_rtf(rtf))

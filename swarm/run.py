@@ -28,6 +28,7 @@ from swarm import __version__
 from swarm.bus import Bus, ZenohBus
 from swarm.children import Part, ThreadChild, log_tail, start_child, stop_children
 from swarm.config import SwarmConfig, config_to_dict
+from swarm.cores import placement
 from swarm.drops import DropCounter
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
@@ -106,6 +107,7 @@ class RunOptions:
     transport: str = "zenoh"
     agents_per_process: int = 1
     inproc: InprocParts | None = None  # for transport "inproc"
+    pin_cores: bool = True  # the simulator and the agent processes on cores of their own
 
 
 class SwarmRun:
@@ -127,6 +129,10 @@ class SwarmRun:
         self.end_time: float | None = None
         self.live_agents: set[str] = set()
         self.sim_live = False
+        hosts = len(self.groups())
+        self.sim_cores, self.host_cores = (
+            placement(hosts) if options.pin_cores else (None, [None] * hosts)
+        )
 
     # ---- signals --------------------------------------------------------------------------
 
@@ -174,7 +180,7 @@ class SwarmRun:
         for name in self._observers():
             args += ["--observer", name]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
-        return start_child("sim", args, o.out / "logs")
+        return start_child("sim", args, o.out / "logs", cores=self.sim_cores)
 
     def _start_recorder(self, endpoint: str) -> Part:
         o = self.options
@@ -197,7 +203,7 @@ class SwarmRun:
         ]
         return start_child("recorder", args, o.out / "logs")
 
-    def _start_agents(self, robots: tuple[str, ...], endpoint: str) -> Part:
+    def _start_agents(self, robots: tuple[str, ...], endpoint: str, cores: set[int] | None) -> Part:
         o = self.options
         name = robots[0] if len(robots) == 1 else f"agents-{robots[0]}"
         args = ["agent"]
@@ -210,7 +216,7 @@ class SwarmRun:
             "--connect",
             endpoint,
         ]
-        return start_child(name, args, o.out / "logs", robots)
+        return start_child(name, args, o.out / "logs", robots, cores)
 
     def _start_thread(self, name: str, part: Runnable, bus: Bus, robots: tuple[str, ...]) -> Part:
         return ThreadChild(
@@ -283,8 +289,8 @@ class SwarmRun:
                 else:
                     if o.record is not None:
                         self.children.append(self._start_recorder(endpoint))
-                    for robots in self.groups():
-                        self.children.append(self._start_agents(robots, endpoint))
+                    for robots, cores in zip(self.groups(), self.host_cores):
+                        self.children.append(self._start_agents(robots, endpoint, cores))
                 self._wait(
                     lambda: self.live_agents >= set(self.names),
                     "every agent to start",

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm.cores import allowed_cores, placement
+
 RUN_TIMEOUT_S = 240
 
 
@@ -227,3 +229,43 @@ def test_many_robots_share_hosts_by_default(robots, cores, expected):
     from swarm.run import default_agents_per_process
 
     assert default_agents_per_process(robots, cores) == expected
+
+
+def _role(pid: int) -> str:
+    words = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    return words[3].decode()  # python -m swarm ROLE ...
+
+
+def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path):
+    """swarm.cores: the simulator on the first allowed core, the agents on the others in
+    turn (then the simulator's); with a single core, nobody is pinned."""
+    cores = allowed_cores()
+    proc, children = start_long_run(tmp_path / "pinned", "world is running")
+    try:
+        placed = {pid: (_role(pid), os.sched_getaffinity(pid)) for pid in children}
+    finally:
+        os.kill(proc.pid, signal.SIGINT)
+        proc.communicate(timeout=60)
+    sims = [given for role, given in placed.values() if role == "sim"]
+    agents = sorted((min(given), len(given)) for role, given in placed.values() if role == "agent")
+    assert len(sims) == 1 and len(agents) == 3
+    if len(cores) >= 2:
+        assert sims == [{cores[0]}]
+        turn = cores[1:] + cores[:1]
+        assert agents == sorted((turn[k % len(turn)], 1) for k in range(3))
+    else:
+        assert sims == [set(cores)] and agents == [(min(cores), len(cores))] * 3
+
+
+@pytest.mark.parametrize(
+    ("hosts", "cores", "sim", "agents"),
+    [
+        (3, [0, 1], {0}, [{1}, {0}, {1}]),
+        (1, [2, 5, 7], {2}, [{5}]),
+        (4, [0, 1, 2], {0}, [{1}, {2}, {0}, {1}]),
+        (2, [3], None, [None, None]),
+        (0, [0, 1], {0}, []),
+    ],
+)
+def test_cores_placement(hosts, cores, sim, agents):
+    assert placement(hosts, cores) == (sim, agents)

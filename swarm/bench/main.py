@@ -27,6 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarm.cores import pin, placement
 from swarm.transport import free_port, loopback_endpoint
 
 PAPER_ROBOTS = 3
@@ -139,10 +140,26 @@ def _python(*args: str) -> list[str]:
 
 
 def _run_pair(server: list[str], clients: list[list[str]], timeout: float = 600) -> dict:
-    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL) for c in clients]
+    """Run a null measure: the server as the simulator, the clients as agent processes,
+    on the cores ``swarm run`` gives those (swarm.cores), so that the baselines are
+    measured as the runs they are the baselines of."""
+    server_cores, client_cores = placement(len(clients))
+    procs = []
+    for command, cores in zip(clients, client_cores):
+        procs.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
+        pin(procs[-1].pid, cores)
     try:
-        out = subprocess.run(server, capture_output=True, text=True, timeout=timeout, check=True)
-        return json.loads(out.stdout.strip().splitlines()[-1])
+        main = subprocess.Popen(server, stdout=subprocess.PIPE, text=True)
+        pin(main.pid, server_cores)
+        try:
+            stdout, _ = main.communicate(timeout=timeout)
+        finally:
+            if main.poll() is None:
+                main.kill()
+                main.wait()
+        if main.returncode != 0:
+            raise RuntimeError(f"{' '.join(server)} exited with {main.returncode}")
+        return json.loads(stdout.strip().splitlines()[-1])
     finally:
         for p in procs:
             try:

@@ -63,7 +63,10 @@ def _tag(trial_folder: Path) -> str:
     return format(zlib.crc32(str(trial_folder.resolve().parent.parent).encode()), "08x")
 
 
-def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
+def _command(protocol: Protocol, trial: Trial, out: Path, jobs: int = 1) -> list[str]:
+    # Trials run side by side share the cores: pinned, every trial's simulator would take
+    # the same one (swarm.cores).
+    alone = [] if jobs == 1 else ["--no-pin-cores"]
     return [
         sys.executable,
         "-m",
@@ -87,6 +90,7 @@ def _command(protocol: Protocol, trial: Trial, out: Path) -> list[str]:
         "--no-plots",
         "--transport",
         protocol.transport,
+        *alone,
     ]
 
 
@@ -118,7 +122,7 @@ def run_trials(
                 folder.mkdir(parents=True, exist_ok=True)
                 with (folder / "run.log").open("ab") as fh:
                     proc = subprocess.Popen(
-                        _command(protocol, state.trial, folder),
+                        _command(protocol, state.trial, folder, jobs),
                         stdout=fh,
                         stderr=subprocess.STDOUT,
                         stdin=subprocess.DEVNULL,

@@ -1,0 +1,49 @@
+"""Which cores the processes of a one-machine run stay on.
+
+A lockstep tick is a relay: the simulator works while the agents wait, then the agents
+while the simulator waits. Left to the scheduler, the processes of a relay hop between
+cores and each one finds caches filled by the others (and by Zenoh's threads) at every
+turn. Kept on cores of their own, each finds its own. Measured on a 2-core machine
+(docs/performance.md): a 3-robot run with one process per agent ticks about 30 % faster,
+one with the agents hosted in one process about 20 %; the null lockstep gains as much.
+
+The simulator gets the first core; the agent processes the others in turn, then the
+simulator's again (with more agent processes than the other cores, one shares it). With
+a single core nothing is pinned. ``swarm run --no-pin-cores`` leaves it all to the
+scheduler, as experiments do when they run several worlds at once.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+
+log = logging.getLogger("swarm.cores")
+
+
+def allowed_cores() -> list[int]:
+    """The cores this process may run on, in order."""
+    try:
+        return sorted(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # not Linux
+        return []
+
+
+def placement(hosts: int, cores: list[int] | None = None) -> tuple[set[int] | None, list]:
+    """The simulator's core and each of ``hosts`` agent processes' (None: anywhere)."""
+    cores = allowed_cores() if cores is None else cores
+    if len(cores) < 2:
+        return None, [None] * hosts
+    turn = cores[1:] + cores[:1]
+    return {cores[0]}, [{turn[k % len(turn)]} for k in range(hosts)]
+
+
+def pin(pid: int, cores: set[int] | None) -> None:
+    """Keep process ``pid`` (and the threads it starts from now on) on ``cores``; a
+    failure (a core taken away meanwhile, a system without affinity) is only logged."""
+    if cores is None:
+        return
+    try:
+        os.sched_setaffinity(pid, cores)
+    except (AttributeError, OSError) as exc:
+        log.info("could not pin process %d to cores %s: %s", pid, sorted(cores), exc)
