@@ -244,13 +244,13 @@ class KnowledgeExchange:
         lo, hi = self._cell(x - m, y - m), self._cell(x + m, y + m)
         if (lo, hi) == self._cells_span:
             return  # the same cells as at the last tick
-        self._cells_span = (lo, hi)
         wanted = {(i, j) for i in range(lo[0], hi[0] + 1) for j in range(lo[1], hi[1] + 1)}
         for cell in sorted(wanted - self.cells.keys()):
             key = self.world.exchange_cell(*cell)
             self.cells[cell] = self.bus.queryable(key, self._on_query_for(key))
         for cell in sorted(self.cells.keys() - wanted):
             self.cells.pop(cell).undeclare()
+        self._cells_span = (lo, hi)  # only once all of them are declared
 
     def _on_query_for(self, key: str) -> Callable[[bytes], bytes | None]:
         def on_query(payload: bytes) -> bytes | None:

@@ -625,7 +625,7 @@ class Engine:
                 self.actuator,
                 counts[:, 0] * cfg.dt,
                 counts[:, 1] * (cfg.task_area.points_per_s * cfg.dt),
-                counts[:, 2],
+                np.ascontiguousarray(counts[:, 2]),  # contiguous, as warm_up compiled it
             ),
         )
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from functools import partial
 
 import msgpack
 import numpy as np
@@ -225,7 +226,7 @@ def _encode(
     return buf[:p], offsets
 
 
-@compiled
+@partial(compiled, depends_on=(kernels, step_kernels))
 def _sense_and_encode(
     pos: np.ndarray,
     yaw: np.ndarray,
@@ -314,11 +315,11 @@ def sense_and_encode_frames(
     yaw: np.ndarray,
     readings: tuple[np.ndarray, ...],
 ) -> list[bytes]:
-    """Every robot's encoded frame, its sensors read in the same compiled call: what
-    :func:`encode_frames` gives for :meth:`Engine.sense_arrays`, with one call instead of
-    four. ``sensing`` is :meth:`Engine.sensing`'s (the sensors' fixed inputs, and the
-    task area); ``readings`` are the motor, levels, refilling, actuator, lifetime,
-    points and deaths arrays."""
+    """Every robot's encoded frame, its sensors read in the same compiled call: the
+    frames of :meth:`Engine.sense_arrays`' readings, with one call instead of four.
+    ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
+    ``readings`` are the motor, levels, refilling, actuator, lifetime, points and deaths
+    arrays, all C-contiguous."""
     buf, offsets = _sense_and_encode(
         pos,
         yaw,

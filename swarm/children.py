@@ -123,7 +123,7 @@ def start_child(
             start_new_session=True,
             env=child_env(),
         )
-    pin(proc.pid, cores)  # before the interpreter is up and starts any thread
+    pin(proc.pid, cores)  # its threads, all started later, inherit the main thread's cores
     return Child(name, proc, path, robots)
 
 

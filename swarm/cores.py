@@ -46,4 +46,4 @@ def pin(pid: int, cores: set[int] | None) -> None:
     try:
         os.sched_setaffinity(pid, cores)
     except (AttributeError, OSError) as exc:
-        log.info("could not pin process %d to cores %s: %s", pid, sorted(cores), exc)
+        log.warning("could not pin process %d to cores %s: %s", pid, sorted(cores), exc)

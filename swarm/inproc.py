@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import itertools
 import threading
-import weakref
 from collections.abc import Sequence
 from functools import lru_cache
 from typing import Any
@@ -25,7 +24,7 @@ from swarm.bus import Entity, QueryHandler
 from swarm.transport import Inbound, Inbox
 
 
-@lru_cache(maxsize=65536)
+@lru_cache(maxsize=1 << 18)  # pairs of a pattern and a key: 100 robots make ~10^5
 def _intersects(pattern: str, key: str) -> bool:
     return zenoh.KeyExpr(pattern).intersects(zenoh.KeyExpr(key))
 
@@ -52,7 +51,7 @@ class InprocNetwork:
         self._tokens: dict[int, tuple[str, InprocBus]] = {}
         self._queryables: dict[int, tuple[str, QueryHandler, InprocBus]] = {}
         self._by_key: dict[str, list[tuple[Inbox, str]]] = {}
-        self._publishers: weakref.WeakSet[_InprocPublisher] = weakref.WeakSet()
+        self._publishers: dict[int, _InprocPublisher] = {}
 
     def open(self, name: str = "inproc") -> InprocBus:
         return InprocBus(self, name)
@@ -63,28 +62,36 @@ class InprocNetwork:
         with self._lock:
             sid = next(self._ids)
             self._subscribers[sid] = (pattern, inbox, tag)
-            self._subscriptions_changed()
+            self._subscriptions_changed(pattern)
 
         def remove() -> None:
             with self._lock:
-                self._subscribers.pop(sid, None)
-                self._subscriptions_changed()
+                if self._subscribers.pop(sid, None) is not None:
+                    self._subscriptions_changed(pattern)
 
         return _Declared(remove)
 
-    def _subscriptions_changed(self) -> None:
-        """Forget the matches, and give every publisher its subscribers anew (call with
-        the lock held): so that a publisher's ``put`` and ``matching`` look nothing up."""
-        self._by_key = {}
-        for publisher in list(self._publishers):
-            publisher._targets = self.subscribers_for(publisher.key)
-            publisher.matching = bool(publisher._targets)
+    def _subscriptions_changed(self, pattern: str) -> None:
+        """A subscription to ``pattern`` came or went (call with the lock held): forget
+        the matches of the keys it meets, and give their publishers their subscribers
+        anew, so that a publisher's ``put`` and ``matching`` look nothing up."""
+        self._by_key = {k: v for k, v in self._by_key.items() if not _intersects(pattern, k)}
+        for publisher in self._publishers.values():
+            if _intersects(pattern, publisher.key):
+                targets = self.subscribers_for(publisher.key)  # a new list: a put may be on
+                publisher._targets = targets
+                publisher.matching = bool(targets)
 
     def _add_publisher(self, key: str) -> _InprocPublisher:
         with self._lock:
-            publisher = _InprocPublisher(key, self.subscribers_for(key))
-            self._publishers.add(publisher)
+            pid = next(self._ids)
+            publisher = _InprocPublisher(key, self.subscribers_for(key), pid, self)
+            self._publishers[pid] = publisher
         return publisher
+
+    def _remove_publisher(self, pid: int) -> None:
+        with self._lock:
+            self._publishers.pop(pid, None)
 
     def subscribers_for(self, key: str) -> list[tuple[Inbox, str]]:
         found = self._by_key.get(key)
@@ -167,10 +174,14 @@ class _InprocPublisher:
     """Its subscribers are kept up to date by the network (see
     :meth:`InprocNetwork._subscriptions_changed`)."""
 
-    def __init__(self, key: str, targets: list[tuple[Inbox, str]]) -> None:
+    def __init__(
+        self, key: str, targets: list[tuple[Inbox, str]], pid: int, network: InprocNetwork
+    ) -> None:
         self.key = key
         self._targets = targets
         self.matching = bool(targets)
+        self._pid = pid
+        self._network = network
 
     def refresh(self) -> bool:
         return self.matching
@@ -181,7 +192,7 @@ class _InprocPublisher:
             inbox.put(Inbound(tag, key, payload, True))
 
     def undeclare(self) -> None:
-        return None
+        self._network._remove_publisher(self._pid)
 
 
 class InprocBus:

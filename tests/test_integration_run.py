@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.children import log_tail
 from swarm.cores import allowed_cores, placement
 
 RUN_TIMEOUT_S = 240
@@ -180,17 +181,25 @@ def _gone(pid: int) -> bool:
         return True
 
 
+def _logs(folder: Path) -> str:
+    """Every log's last lines, for a failure's message."""
+    return "\n".join(f"--- {p.name}\n{log_tail(p)}" for p in sorted(folder.glob("*.log")))
+
+
 def test_children_die_with_a_killed_run(tmp_path):
     proc, children = start_long_run(tmp_path / "k", "world is running")
     try:
         assert len(children) == 4
+        roles = {pid: _role(pid) for pid in children}
         watchers = {pid: os.pidfd_open(pid) for pid in children}  # readable once it exits
         proc.kill()  # SIGKILL: no chance to clean up; the children must notice by themselves
         proc.wait(timeout=30)
         for pid, fd in watchers.items():
             ready, _, _ = select.select([fd], [], [], 60)
             os.close(fd)
-            assert ready, f"child {pid} outlived its killed parent"
+            assert ready, f"child {pid} ({roles[pid]}) outlived its killed parent\n" + _logs(
+                tmp_path / "k" / "logs"
+            )
     finally:
         for pid in children:
             if not _gone(pid):
