@@ -20,6 +20,8 @@ from typing import Any, NamedTuple
 
 import zenoh
 
+from swarm.deadline import exit_if_stuck
+
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
 
 
@@ -230,8 +232,15 @@ class StopOnSignal:
         self.inbox.wake("stop")
 
     def install_signal_handlers(self) -> None:
-        signal.signal(signal.SIGTERM, self.request_stop)
-        signal.signal(signal.SIGINT, self.request_stop)
+        """For a process's main part: SIGTERM and SIGINT stop it, and start the deadline
+        after which a process that did not stop exits anyway (swarm.deadline)."""
+
+        def on_signal(*_: Any) -> None:
+            self.request_stop()
+            exit_if_stuck()
+
+        signal.signal(signal.SIGTERM, on_signal)
+        signal.signal(signal.SIGINT, on_signal)
 
 
 def declare_liveliness_watch(session: zenoh.Session, pattern: str, inbox: Inbox, tag: str) -> Any:

@@ -1,0 +1,45 @@
+"""The last resort of a process asked by a signal to stop: if it is still there
+``SWARM_STOP_DEADLINE_S`` seconds later (30 by default), it is stuck (a Zenoh session
+that does not close, for one), so its threads' stacks go to its log and it exits with
+status 1. Without it, a child of a ``swarm run`` killed with SIGKILL, whose SIGTERM
+(from the dying parent) found it stuck, would be left behind; ``swarm run`` itself
+kills a child that has not stopped 15 s after its SIGTERM.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import logging
+import os
+import sys
+import threading
+
+log = logging.getLogger("swarm")
+
+STOP_DEADLINE_S = 30.0
+_armed = threading.Lock()
+
+
+def stop_deadline_s() -> float:
+    try:
+        seconds = float(os.environ.get("SWARM_STOP_DEADLINE_S", STOP_DEADLINE_S))
+    except ValueError:
+        return STOP_DEADLINE_S
+    return seconds if seconds > 0 else STOP_DEADLINE_S
+
+
+def exit_if_stuck() -> None:
+    """Start the deadline (once per process; later calls do nothing)."""
+    if not _armed.acquire(blocking=False):
+        return
+    seconds = stop_deadline_s()
+
+    def give_up() -> None:
+        log.error("still running %.0f s after the request to stop: stuck; exiting", seconds)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        os._exit(1)
+
+    timer = threading.Timer(seconds, give_up)
+    timer.daemon = True  # a process that stops in time exits as if it were not there
+    timer.start()

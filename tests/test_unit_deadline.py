@@ -1,0 +1,76 @@
+"""swarm.deadline: a process asked by a signal to stop, and stuck, still exits."""
+
+from __future__ import annotations
+
+import os
+import select
+import signal
+import subprocess
+import sys
+
+STUCK = """
+import threading
+from swarm.transport import Inbox, StopOnSignal
+
+class Part(StopOnSignal):
+    def __init__(self):
+        self.inbox = Inbox()
+
+part = Part()
+part.install_signal_handlers()
+print("ready", flush=True)
+while part.inbox.get(timeout=None).tag != "stop":
+    pass
+print("stopping", flush=True)
+threading.Event().wait()  # a close that never returns
+"""
+
+
+def _run(code: str, deadline: str) -> subprocess.Popen[str]:
+    env = {**os.environ, "SWARM_STOP_DEADLINE_S": deadline}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    assert proc.stdout is not None and proc.stdout.readline() == "ready\n"
+    return proc
+
+
+def _exited_within(proc: subprocess.Popen[str], seconds: float) -> bool:
+    fd = os.pidfd_open(proc.pid)
+    try:
+        return bool(select.select([fd], [], [], seconds)[0])
+    finally:
+        os.close(fd)
+
+
+def test_a_part_stuck_after_sigterm_exits_with_its_stacks_in_the_log():
+    proc = _run(STUCK, "0.5")
+    try:
+        proc.send_signal(signal.SIGTERM)
+        assert _exited_within(proc, 60)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert out == "stopping\n"
+    assert proc.returncode == 1
+    assert "stuck; exiting" in err and "most recent call first" in err  # the stacks
+
+
+def test_a_part_that_stops_in_time_exits_as_usual():
+    code = STUCK.replace("threading.Event().wait()", "raise SystemExit(0)")
+    proc = _run(code, "30")
+    try:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert (out, proc.returncode) == ("stopping\n", 0)
+    assert "stuck" not in err
