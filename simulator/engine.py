@@ -380,11 +380,10 @@ class Engine:
         for i in changed.tolist():
             self._set_traction(i, bool(self.holding[i]))
         sub = dt / SUBSTEPS
-        for substep in range(SUBSTEPS):
-            if substep:
-                self._drive_controls()
-            else:
-                pymunk.batch.set_space_bodies(self.space, _VELOCITIES, self._batch_out)
+        pymunk.batch.set_space_bodies(self.space, _VELOCITIES, self._batch_out)
+        self.space.step(sub)
+        for _ in range(SUBSTEPS - 1):
+            self._drive_controls()
             self.space.step(sub)
         self._read_poses()
         step = self.resources.step(self.pos, self.actuator, dt)
