@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +43,7 @@ METRIC_COLUMNS = (
     "exchanges",
     "commanded",
 )
+_METRIC_ROW = operator.itemgetter(*METRIC_COLUMNS)
 
 
 @dataclass
@@ -158,9 +160,10 @@ class Metrics:
             return
         if self._csv is None:
             self._csv = self.csv_path.open("w", newline="")
-            self._writer = csv.DictWriter(self._csv, fieldnames=METRIC_COLUMNS)
-            self._writer.writeheader()
-        self._writer.writerows(rows)
+            self._writer = csv.writer(self._csv)
+            self._writer.writerow(METRIC_COLUMNS)
+        # The same bytes as csv.DictWriter, without its per-row check of the keys.
+        self._writer.writerows(map(_METRIC_ROW, rows))
         self._csv.flush()
         self.rows_written += len(rows)
 

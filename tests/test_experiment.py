@@ -152,6 +152,50 @@ def test_an_interrupted_experiment_resumes_without_rerunning_anything(tmp_path):
     assert len(list(out.glob("*.png"))) == 4
 
 
+def _descendants(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        for child in (task / "children").read_text().split():
+            found += [int(child), *_descendants(int(child))]
+    return found
+
+
+def _gone(pid: int) -> bool:
+    try:
+        return "zombie" in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+
+
+def test_an_interrupted_experiment_in_process_stops_its_forked_trials(tmp_path):
+    """Trials in process are forks of a warm server, each in a process group of its own:
+    an interrupt still reaches every one, and each still writes its results."""
+    out = tmp_path / "exp"
+    proc = experiment(out, "--jobs", "2", "--transport", "inproc", "--duration", "7200")
+    try:
+        started = [out / "trials" / name / "metrics.csv" for name in ("random-000", "random-001")]
+        deadline = time.monotonic() + 120
+        while not all(p.exists() for p in started) and time.monotonic() < deadline:
+            time.sleep(0.05)  # waiting for an outcome, bounded by the deadline
+        assert all(p.exists() for p in started), proc.poll()
+        tree = _descendants(proc.pid)
+        # the fork server (and multiprocessing's resource tracker), and the two trials,
+        # each a session (and group) leader
+        leaders = [p for p in tree if os.getsid(p) == p]
+        assert len(leaders) == 2 and len(tree) >= 3, tree
+        os.kill(proc.pid, signal.SIGINT)
+        text = proc.communicate(timeout=120)[0]
+        assert proc.returncode == 130, text
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert all(_gone(p) for p in tree), [p for p in tree if not _gone(p)]
+    for path in started:
+        summary = json.loads((path.parent / "summary.json").read_text())
+        assert summary["completed"] is False and 0 < summary["duration_s"] < 7200
+
+
 def test_another_experiment_in_the_same_folder_is_refused(tmp_path):
     out = tmp_path / "exp"
     out.mkdir()

@@ -95,6 +95,8 @@ def final_performance(rows: list[dict[str, str]], out: Path) -> list[Path]:
 
 def plot_experiment(out: Path) -> list[Path]:
     rows = load_tidy(out / "trials.csv")
+    if not rows:
+        return []  # no trial has completed yet (an experiment interrupted early)
     paths = thresholds(rows, out)
     paths += over_time(rows, "lifetime", "mean lifetime (s)", out, "lifetime")
     paths += over_time(

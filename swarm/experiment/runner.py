@@ -1,4 +1,5 @@
-"""Runs an experiment's trials as real ``swarm run`` process trees, several at once.
+"""Runs an experiment's trials as real ``swarm run`` processes, several at once (a trial in
+process forks from a warm server: :mod:`swarm.experiment.forked`).
 
 Resumable: a trial whose ``summary.json`` says it completed is never run again. A trial
 that fails is retried once, then reported as failed (never silently dropped).
@@ -19,7 +20,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from swarm.experiment.forked import ForkedTrial
 from swarm.experiment.protocol import Protocol, Trial
+
+TrialProcess = subprocess.Popen[bytes] | ForkedTrial
 
 log = logging.getLogger("swarm.experiment")
 
@@ -94,6 +98,22 @@ def _command(protocol: Protocol, trial: Trial, out: Path, jobs: int = 1) -> list
     ]
 
 
+def _start(command: list[str], folder: Path) -> TrialProcess:
+    """A trial in process forks from the warm server (swarm.experiment.forked); a trial
+    over Zenoh is a fresh ``swarm run`` process tree."""
+    if command[command.index("--transport") + 1] == "inproc":
+        return ForkedTrial(command[3:], folder / "run.log")
+    with (folder / "run.log").open("ab") as fh:
+        return subprocess.Popen(
+            command,
+            stdout=fh,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+            env={**os.environ, "SWARM_DIE_WITH_PARENT": "1"},
+        )
+
+
 def run_trials(
     protocol: Protocol,
     out: Path,
@@ -112,7 +132,7 @@ def run_trials(
             progress.done[trial.mode] += 1
         else:
             todo.append(TrialState(trial))
-    running: dict[str, tuple[TrialState, subprocess.Popen[bytes], float]] = {}
+    running: dict[str, tuple[TrialState, TrialProcess, float]] = {}
     try:
         while (todo or running) and not should_stop():
             while todo and len(running) < jobs:
@@ -120,16 +140,8 @@ def run_trials(
                 state.attempts += 1
                 folder = trial_dir(out, state.trial)
                 folder.mkdir(parents=True, exist_ok=True)
-                with (folder / "run.log").open("ab") as fh:
-                    proc = subprocess.Popen(
-                        _command(protocol, state.trial, folder, jobs),
-                        stdout=fh,
-                        stderr=subprocess.STDOUT,
-                        stdin=subprocess.DEVNULL,
-                        start_new_session=True,
-                        env={**os.environ, "SWARM_DIE_WITH_PARENT": "1"},
-                    )
-                running[state.trial.name] = (state, proc, time.monotonic())
+                command = _command(protocol, state.trial, folder, jobs)
+                running[state.trial.name] = (state, _start(command, folder), time.monotonic())
             progress.running = sorted(running)
             if on_progress:
                 on_progress(progress)
@@ -165,14 +177,15 @@ def run_trials(
     return progress
 
 
-def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
-    with contextlib.suppress(ProcessLookupError):
+def _signal_group(proc: TrialProcess, sig: int) -> None:
+    try:
         os.killpg(proc.pid, sig)
+    except ProcessLookupError:  # a fork that has not made its group yet
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, sig)
 
 
-def _wait_any(
-    procs: list[subprocess.Popen[bytes]], timeout: float
-) -> list[subprocess.Popen[bytes]]:
+def _wait_any(procs: list[TrialProcess], timeout: float) -> list[TrialProcess]:
     """The processes that have exited, waiting up to ``timeout`` for the first one."""
     deadline = time.monotonic() + timeout
     while True:
