@@ -21,8 +21,7 @@ import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from agents.knowledge import Offer, fuse, order_offers
 from swarm.bus import Bus
@@ -60,9 +59,9 @@ class LocalPeers:
         self.members: list[KnowledgeExchange] = []
 
 
-@dataclass(frozen=True)
-class Snapshot:
-    """An agent's state as of one tick: what it answers queries of that tick with."""
+class Snapshot(NamedTuple):
+    """An agent's state as of one tick: what it answers queries of that tick with (a
+    named tuple: one is made by every agent at every tick)."""
 
     tick: int
     thresholds: tuple[float, ...]
@@ -102,8 +101,10 @@ class KnowledgeExchange:
         self.pending: list[tuple[int, Offer]] = []  # (the asker's tick, its offer)
         self.answered: set[tuple[int, bytes]] = set()
         self.death_pending = False
+        self.waiting = 0  # transport threads waiting for a snapshot, under the lock
         self.cells: dict[tuple[int, int], Any] = {}  # cell -> its queryable
         self._cells_span: tuple[tuple[int, int], tuple[int, int]] | None = None  # of cells
+        self._same_cells: tuple[float, float, float, float] | None = None  # see _area_of
         self.all_queryable = bus.queryable(
             world.exchange_all, self._on_query_for(world.exchange_all)
         )
@@ -113,6 +114,8 @@ class KnowledgeExchange:
 
     def on_frame(self, core: AgentCore, frame: SenseFrame) -> None:
         """At the tick boundary: fuse the offers that askers left during the last tick."""
+        if not self.pending:
+            return  # most ticks: no offer (appended to and replaced only under the lock)
         with self.lock:
             pending, self.pending = self.pending, []
         fresh = [offer for tick, offer in pending if tick >= frame.tick - OFFER_MAX_AGE_TICKS]
@@ -144,11 +147,14 @@ class KnowledgeExchange:
             if self.answered:
                 oldest = frame.tick - SNAPSHOTS_KEPT
                 self.answered = {a for a in self.answered if a[0] > oldest}
-            self.lock.notify_all()
+            if self.waiting:
+                self.lock.notify_all()
         self._move_to(snap.x, snap.y)
 
     def ask(self, core: AgentCore, frame: SenseFrame) -> None:
         """Ask, if it is time (after every hosted agent has shared its state of the tick)."""
+        if not self.death_pending and frame.tick % self.period_ticks != self.phase:
+            return
         with self.lock:
             snap = self.snapshots.get(frame.tick)
         if snap is None:
@@ -240,9 +246,13 @@ class KnowledgeExchange:
     def _move_to(self, x: float, y: float) -> None:
         """Declare the queryables of the cells within CELL_MARGIN of (x, y); the new ones
         before the old ones go, so that the cell we stand in is never left undeclared."""
+        box = self._same_cells
+        if box is not None and box[0] <= x < box[1] and box[2] <= y < box[3]:
+            return  # most ticks: well within the area of the same cells as before
         m = CELL_MARGIN
         lo, hi = self._cell(x - m, y - m), self._cell(x + m, y + m)
         if (lo, hi) == self._cells_span:
+            self._same_cells = self._area_of(lo, hi)
             return  # the same cells as at the last tick
         wanted = {(i, j) for i in range(lo[0], hi[0] + 1) for j in range(lo[1], hi[1] + 1)}
         for cell in sorted(wanted - self.cells.keys()):
@@ -251,6 +261,22 @@ class KnowledgeExchange:
         for cell in sorted(self.cells.keys() - wanted):
             self.cells.pop(cell).undeclare()
         self._cells_span = (lo, hi)  # only once all of them are declared
+        self._same_cells = self._area_of(lo, hi)
+
+    def _area_of(
+        self, lo: tuple[int, int], hi: tuple[int, int]
+    ) -> tuple[float, float, float, float]:
+        """(x0, x1, y0, y1): where the agent may stand and still have the cells ``lo`` to
+        ``hi`` within CELL_MARGIN, shrunk by far more than a rounding error, so that
+        inside it :meth:`_move_to` would compute the same span."""
+        size = self.cfg.radius if self.cfg.radius > 0 else 1.0
+        m, eps = CELL_MARGIN, 1e-9
+        return (
+            max(lo[0] * size + m, hi[0] * size - m) + eps,
+            min((lo[0] + 1) * size + m, (hi[0] + 1) * size - m) - eps,
+            max(lo[1] * size + m, hi[1] * size - m) + eps,
+            min((lo[1] + 1) * size + m, (hi[1] + 1) * size - m) - eps,
+        )
 
     def _on_query_for(self, key: str) -> Callable[[bytes], bytes | None]:
         def on_query(payload: bytes) -> bytes | None:
@@ -280,10 +306,16 @@ class KnowledgeExchange:
             self.answered.add((asked.tick, payload))
             if wait:
                 # In lockstep our own frame of that tick may be being answered right now.
-                self.lock.wait_for(
-                    lambda: self.closed or (self.snapshots and max(self.snapshots) >= asked.tick),
-                    timeout=self.cfg.timeout_s,
-                )
+                self.waiting += 1
+                try:
+                    self.lock.wait_for(
+                        lambda: (
+                            self.closed or (self.snapshots and max(self.snapshots) >= asked.tick)
+                        ),
+                        timeout=self.cfg.timeout_s,
+                    )
+                finally:
+                    self.waiting -= 1
             if not self.snapshots or self.closed:
                 return None
             snap = self.snapshots.get(asked.tick) or self.snapshots[max(self.snapshots)]
@@ -307,6 +339,7 @@ class KnowledgeExchange:
             queryable.undeclare()
         self.cells = {}
         self._cells_span = None
+        self._same_cells = None
         if self in self.local.members:
             self.local.members.remove(self)
         self.all_queryable.undeclare()

@@ -327,9 +327,7 @@ class Engine:
         pymunk.batch.set_space_bodies(self.space, _VELOCITIES, self._batch_out)
 
     def _read_poses(self) -> None:
-        state = self._space_state(_POSE, 3)[self._body_rows]
-        self.yaw[:] = state[:, 0]
-        self.pos[:] = state[:, 1:3]
+        step_kernels.take_poses(self._space_state(_POSE, 3), self._body_rows, self.yaw, self.pos)
 
     def place(self, poses: list[tuple[float, float, float]]) -> None:
         """Put robots 0..len(poses)-1 at these (x, y, yaw), at rest: for scenarios and tests."""

@@ -80,6 +80,17 @@ def control_velocities(
 
 
 @compiled
+def take_poses(state: np.ndarray, body_rows: np.ndarray, yaw: np.ndarray, pos: np.ndarray) -> None:
+    """Each robot's (angle, x, y) from its body's row of the space's pose rows ``state``,
+    into ``yaw`` (N,) and ``pos`` (N, 2)."""
+    for i in range(body_rows.shape[0]):
+        row = body_rows[i]
+        yaw[i] = state[row, 0]
+        pos[i, 0] = state[row, 1]
+        pos[i, 1] = state[row, 2]
+
+
+@compiled
 def motors_and_controls(
     state: np.ndarray,
     body_rows: np.ndarray,
@@ -184,6 +195,7 @@ def warm_up() -> None:
     motors(motor, np.ones((1, 2)), np.zeros(1), 0.0, 2.0, 0.1, 0.2, np.zeros(1, dtype=np.bool_))
     rows = np.zeros(1, dtype=np.intp)
     control_velocities(np.zeros((2, 4)), rows, rows + 1, motor, np.zeros((2, 3)))
+    take_poses(np.zeros((2, 3)), rows, np.zeros(1), np.zeros((1, 2)))
     motors_and_controls(
         np.zeros((2, 4)),
         rows,
