@@ -431,20 +431,13 @@ class AgentHost(StopOnSignal):
         return answers
 
     def finish_tick(self, answers: list[tuple[_Agent, SenseFrame, AgentOutput]]) -> None:
+        """The commands first, the simulator's next step waits on them; then the telemetry
+        and the checkpoints, which the host sends while the simulator steps."""
         for agent, frame, _ in answers:
             assert agent.core is not None
             agent.core.exchange.ask(agent.core, frame)
-        every = self.options.checkpoint_every_s
-        for agent, frame, out in answers:
+        for agent, _, out in answers:
             agent.pending = None
-            if agent.checkpoint is not None:
-                if agent.checkpoint_time is None:
-                    agent.checkpoint_time = frame.time
-                elif frame.time - agent.checkpoint_time >= every - 1e-9:
-                    self._save_checkpoint(agent, frame.time)
-            if out.telemetry is not None:
-                out.telemetry.dropped = self.drops.total
-                agent.telemetry.put(out.telemetry.encode())
             if agent.cmd_vel is not None and agent.cmd_task is not None:
                 task = out.task.encode() if out.task is not None else b""
                 velocity = out.velocity.encode()
@@ -463,6 +456,16 @@ class AgentHost(StopOnSignal):
             payload = batch.encode()
             self.cmd_batch.put(payload)
             self.last_batch = (batch.tick, payload)
+        every = self.options.checkpoint_every_s
+        for agent, frame, out in answers:
+            if out.telemetry is not None:
+                out.telemetry.dropped = self.drops.total
+                agent.telemetry.put(out.telemetry.encode())
+            if agent.checkpoint is not None:
+                if agent.checkpoint_time is None:
+                    agent.checkpoint_time = frame.time
+                elif frame.time - agent.checkpoint_time >= every - 1e-9:
+                    self._save_checkpoint(agent, frame.time)
 
 
 def run_agents(cfg: SwarmConfig, options: AgentOptions) -> int:

@@ -317,7 +317,16 @@ class SimDriver(StopOnSignal):
     # ---- publishing ----------------------------------------------------------------------
 
     def _publish_tick(self) -> None:
+        """The tick's frames first, the agents' work waits on them; then the rest, which
+        the simulator publishes while the agents answer (on another core)."""
         e = self.engine
+        frames = e.encoded_frames()
+        for face, frame in zip(self.faces, frames):
+            if face.sense.matching:
+                face.sense.put(frame)
+        self._tick_frames = (e.tick, e.time, frames)
+        if self.batch_pub.matching:
+            self.batch_pub.put(self._batch_of_tick())
         if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())
         status_due = e.tick % self.ticks_per_second == 0
@@ -327,7 +336,6 @@ class SimDriver(StopOnSignal):
                 e.tick, e.time, self.drops.total, tuple(counts), tuple(counts.values())
             )
             self.health_pub.put(health.encode())
-        frames = e.encoded_frames()
         for i, face in enumerate(self.faces):
             if status_due:
                 face.status.put(e.status(i).encode())
@@ -342,11 +350,6 @@ class SimDriver(StopOnSignal):
                 streams["power"].put(e.power(i).encode())
             if streams["task_state"].matching:
                 streams["task_state"].put(e.task_state(i).encode())
-            if face.sense.matching:
-                face.sense.put(frames[i])
-        self._tick_frames = (e.tick, e.time, frames)
-        if self.batch_pub.matching:
-            self.batch_pub.put(self._batch_of_tick())
 
     def _resend(self, robots: set[str]) -> None:
         """This tick's frames again, to the robots still awaited."""

@@ -24,6 +24,27 @@ from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint, open
 DEADLINE_S = 120.0
 
 
+def children(pid: int) -> list[int]:
+    """The PIDs of a process's children (every thread's)."""
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found += [int(x) for x in (task / "children").read_text().split()]
+    return found
+
+
+def descendants(pid: int) -> list[int]:
+    """Its children, their children, and so on."""
+    return [p for child in children(pid) for p in (child, *descendants(child))]
+
+
+def gone(pid: int) -> bool:
+    """The process has exited (a zombie not yet reaped counts as gone)."""
+    try:
+        return "zombie" in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+
+
 class ProcessGroup:
     def __init__(self, logs: Path) -> None:
         self.logs = logs

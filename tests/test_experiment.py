@@ -17,6 +17,7 @@ from scipy import stats
 
 from swarm.experiment.protocol import preset
 from swarm.experiment.stats import compare, first_lasting_lead, mean_ci
+from tests.procs import descendants, gone
 
 
 def test_mean_ci_on_known_data():
@@ -152,21 +153,6 @@ def test_an_interrupted_experiment_resumes_without_rerunning_anything(tmp_path):
     assert len(list(out.glob("*.png"))) == 4
 
 
-def _descendants(pid: int) -> list[int]:
-    found = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        for child in (task / "children").read_text().split():
-            found += [int(child), *_descendants(int(child))]
-    return found
-
-
-def _gone(pid: int) -> bool:
-    try:
-        return "zombie" in Path(f"/proc/{pid}/status").read_text()
-    except FileNotFoundError:
-        return True
-
-
 def test_an_interrupted_experiment_in_process_stops_its_forked_trials(tmp_path):
     """Trials in process are forks of a warm server, each in a process group of its own:
     an interrupt still reaches every one, and each still writes its results."""
@@ -178,7 +164,7 @@ def test_an_interrupted_experiment_in_process_stops_its_forked_trials(tmp_path):
         while not all(p.exists() for p in started) and time.monotonic() < deadline:
             time.sleep(0.05)  # waiting for an outcome, bounded by the deadline
         assert all(p.exists() for p in started), proc.poll()
-        tree = _descendants(proc.pid)
+        tree = descendants(proc.pid)
         # the fork server (and multiprocessing's resource tracker), and the two trials,
         # each a session (and group) leader
         leaders = [p for p in tree if os.getsid(p) == p]
@@ -190,7 +176,7 @@ def test_an_interrupted_experiment_in_process_stops_its_forked_trials(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert all(_gone(p) for p in tree), [p for p in tree if not _gone(p)]
+    assert all(gone(p) for p in tree), [p for p in tree if not gone(p)]
     for path in started:
         summary = json.loads((path.parent / "summary.json").read_text())
         assert summary["completed"] is False and 0 < summary["duration_s"] < 7200

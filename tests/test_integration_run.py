@@ -15,6 +15,8 @@ import pytest
 
 from swarm.children import log_tail
 from swarm.cores import allowed_cores, placement
+from tests.procs import children as children_of
+from tests.procs import gone
 
 RUN_TIMEOUT_S = 240
 
@@ -94,14 +96,6 @@ def test_another_seed_gives_other_numbers(two_runs, tmp_path):
     ]
 
 
-def _children(pid: int) -> list[int]:
-    found = []
-    for task in Path(f"/proc/{pid}/task").iterdir():
-        text = (task / "children").read_text().split()
-        found += [int(x) for x in text]
-    return found
-
-
 def start_long_run(out: Path, until: str) -> tuple[subprocess.Popen[str], list[int]]:
     """A 2-hour ``swarm run`` in the background, and its children's PIDs once its log says
     ``until``."""
@@ -127,7 +121,7 @@ def start_long_run(out: Path, until: str) -> tuple[subprocess.Popen[str], list[i
     assert proc.stdout is not None
     for line in proc.stdout:
         if until in line:
-            return proc, _children(proc.pid)
+            return proc, children_of(proc.pid)
     proc.wait()
     raise AssertionError(f"the run ended before it said {until!r}")
 
@@ -145,7 +139,7 @@ def test_sigint_stops_everything_and_still_writes_results(tmp_path):
             proc.kill()
             proc.wait()
     for pid in children:
-        assert _gone(pid)
+        assert gone(pid)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["completed"] is False
     assert 0 < summary["duration_s"] < 7200
@@ -173,14 +167,6 @@ def test_bad_world_file_is_a_clear_error(tmp_path):
     assert "world.width" in done.stderr and "Traceback" not in done.stderr
 
 
-def _gone(pid: int) -> bool:
-    status = Path(f"/proc/{pid}/status")
-    try:
-        return "zombie" in status.read_text()
-    except FileNotFoundError:
-        return True
-
-
 def _logs(folder: Path) -> str:
     """Every log's last lines, for a failure's message."""
     return "\n".join(f"--- {p.name}\n{log_tail(p)}" for p in sorted(folder.glob("*.log")))
@@ -202,7 +188,7 @@ def test_children_die_with_a_killed_run(tmp_path):
             )
     finally:
         for pid in children:
-            if not _gone(pid):
+            if not gone(pid):
                 os.kill(pid, signal.SIGKILL)
 
 

@@ -4,7 +4,8 @@ Figures, each as min / median / max over ``repeats`` runs:
 - the raw Zenoh pub/sub round trip between two processes;
 - the null lockstep (the processes and messages of a run, no work), per layout;
 - real lockstep runs (``swarm run``) with 3, 10, 30 and 100 robots: one process per
-  agent and hosted, over Zenoh, and in process;
+  agent, hosted in one process, hosted as ``swarm run`` lays them out by default (one
+  host per core, beyond 10 robots), over Zenoh, and in process;
 - the engine alone (physics and sensors, no I/O) with 3, 30, 300 and 1000 robots;
 - the peak resident memory of each process of each run.
 
@@ -28,10 +29,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from swarm.cores import pin, placement
+from swarm.run import default_agents_per_process
 from swarm.transport import free_port, loopback_endpoint
 
 PAPER_ROBOTS = 3
 DT = 0.1
+_LAYOUT_NAMES = {"hosted": "hosted (one host)", "hosts": "hosted (default hosts)"}
 
 
 @dataclass
@@ -193,7 +196,9 @@ def lockstep_run(
     robots: int, layout: str, duration: float, world: str
 ) -> tuple[float, dict[str, float]]:
     """One seeded ``swarm run``: its tick period and the peak memory of its processes."""
-    per_process = "1" if layout == "processes" else str(robots)
+    per_process = {"processes": "1", "hosts": str(default_agents_per_process(robots))}.get(
+        layout, str(robots)
+    )
     transport = "inproc" if layout == "inproc" else "zenoh"
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
@@ -259,10 +264,12 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
         for robots in plan.run_robots:
             world = scaled_world(robots, Path(tmp))
             duration = max(10.0, round(plan.run_ticks * PAPER_ROBOTS / robots) * DT)
-            for layout in ("processes", "hosted", "inproc"):
+            for layout in ("processes", "hosted", "hosts", "inproc"):
                 if layout == "processes" and robots > plan.process_max:
                     continue
-                figure = Figure(f"run, {robots} robots, {layout}")
+                if layout == "hosts" and default_agents_per_process(robots) == 1:
+                    continue  # swarm run would give each agent a process: "processes"
+                figure = Figure(f"run, {robots} robots, {_LAYOUT_NAMES.get(layout, layout)}")
                 for _ in range(r):
                     period, peaks = lockstep_run(robots, layout, duration, world)
                     figure.periods.append(period)
@@ -305,6 +312,7 @@ def print_targets(figures: dict[str, Figure], say: Callable[[str], None] = print
         ("3 robots hosted over Zenoh, x real time", rtf("run-3-hosted"), ">= 400"),
         ("3 robots in process, x real time", rtf("run-3-inproc"), "> 1330 (Stage)"),
         ("30 robots hosted over Zenoh, x real time", rtf("run-30-hosted"), "> 78 (Stage)"),
+        ("  the same in swarm run's default hosts", rtf("run-30-hosts"), "> 78 (Stage)"),
         ("100 robots hosted over Zenoh, x real time", rtf("run-100-hosted"), ">= 10"),
         ("engine alone, 1000 robots, x real time", rtf("engine-1000"), ">= 20"),
         ("engine: per robot-step at 1000 / at 30", per_robot(1000) / per_robot(30), "<= 2"),
