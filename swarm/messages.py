@@ -195,7 +195,10 @@ def _inline_records(var: str, item: Any, where: str, env: dict[str, Any]) -> lis
     for k, name in enumerate(record):
         lines += _scalar_check(f"r{k}", kinds[name], f"({where} + {'.' + name!r})", "    ")
     lines += [f"    one = _k_{var}({unpack})"]
-    if item.check is not Message.check:
+    if item.VALID_WHEN:
+        valid = item.VALID_WHEN.format(**{name: f"r{k}" for k, name in enumerate(record)})
+        lines += [f"    if not ({valid}):", "        one.check()"]
+    elif item.check is not Message.check:
         lines += ["    one.check()"]
     lines += [f"    items_{var}.append(one)", f"{var} = tuple(items_{var})"]
     return lines
@@ -361,6 +364,10 @@ class Message:
     # arrays of theirs, instead of maps by name: for the kinds sent for every robot at
     # every tick, where map keys were most of the bytes and of the decoding time.
     POSITIONAL: ClassVar[bool] = False
+    # What check() requires, as an expression over the fields ("{range} >= 0.0"), for
+    # records of an array: the parser tests it inline and calls check() (which raises
+    # the precise error) only when it fails.
+    VALID_WHEN: ClassVar[str] = ""
     _fields: ClassVar[tuple[tuple[str, Any, Any], ...]]
 
     def __init_subclass__(cls, **kwargs: Any) -> None:
@@ -586,6 +593,7 @@ class SonarGeometry(Message):
 class Fiducial(Message):
     """A detection: a marker (``station_R``, ``station_B``, ``task``) or a ``robot``."""
 
+    VALID_WHEN = "{range} >= 0.0"
     kind: str
     id: int  # the marker's fiducial id; -1 for robots (no identity)
     range: float  # m, from the robot's centre
