@@ -37,6 +37,7 @@ from swarm.messages import (
     MessageError,
     SenseBatch,
     SimHealth,
+    StatusBatch,
     TaskCommand,
     VelocityCommand,
     WorldState,
@@ -88,6 +89,7 @@ class _RobotFace:
         for its listener: before the first step, so that an observer misses no early
         sample, and when an agent comes (its subscription precedes its token)."""
         self.sense.refresh()
+        self.status.refresh()
         for pub in self.streams.values():
             pub.refresh()
 
@@ -146,7 +148,7 @@ class SimDriver(StopOnSignal):
                 self._run_lockstep()
             else:
                 self._run_realtime(self.options.rtf)
-            self._publish_status()
+            self._publish_status(final=True)
             self._save_checkpoint()
             self._world_state("ended")
             self.inbox.idle()  # in process: agent hosts driven by this thread see the end
@@ -168,7 +170,8 @@ class SimDriver(StopOnSignal):
         self.health_pub = bus.publisher(keys.sim_health)
         declared.append(self.health_pub)
         self.batch_pub = bus.publisher(keys.sense_batch, express=True)
-        declared += [self.clock_pub, self.world_pub, self.batch_pub]
+        self.status_batch_pub = bus.publisher(keys.status_batch)
+        declared += [self.clock_pub, self.world_pub, self.batch_pub, self.status_batch_pub]
 
         geometry = self.engine.sonar_geometry().encode()
         for name in self.engine.names:
@@ -336,9 +339,9 @@ class SimDriver(StopOnSignal):
                 e.tick, e.time, self.drops.total, tuple(counts), tuple(counts.values())
             )
             self.health_pub.put(health.encode())
+        if status_due:
+            self._publish_status()
         for i, face in enumerate(self.faces):
-            if status_due:
-                face.status.put(e.status(i).encode())
             streams = face.streams
             if streams["odom"].matching:
                 streams["odom"].put(e.odometry(i).encode())
@@ -366,9 +369,17 @@ class SimDriver(StopOnSignal):
         tick, time, frames = self._tick_frames
         return SenseBatch(tick, time, self.engine.names, tuple(frames)).encode()
 
-    def _publish_status(self) -> None:
-        for i, face in enumerate(self.faces):
-            face.status.put(self.engine.status(i).encode())
+    def _publish_status(self, final: bool = False) -> None:
+        """Every robot's status, on its own key and in one batch, to whoever subscribes;
+        ``final``: at the end of the world, asking the transport who does, now."""
+        e = self.engine
+        statuses = [e.status(i) for i in range(len(self.faces))]
+        for face, status in zip(self.faces, statuses):
+            if face.status.refresh() if final else face.status.matching:
+                face.status.put(status.encode())
+        batch = self.status_batch_pub
+        if batch.refresh() if final else batch.matching:
+            batch.put(StatusBatch(e.tick, e.time, e.names, tuple(statuses)).encode())
 
     def _step(self) -> None:
         self._check_routers()
@@ -414,6 +425,7 @@ class SimDriver(StopOnSignal):
             face.refresh_matching()
         self.clock_pub.refresh()
         self.batch_pub.refresh()
+        self.status_batch_pub.refresh()
 
     def _run_lockstep(self) -> None:
         names = self.engine.names

@@ -72,7 +72,7 @@ def _world_rules(rid: str, robot: str) -> list[dict[str, Any]]:
     rk = f"robot/{robot}"
     puts = [f"{rk}/{s}" for s in SENSOR_STREAMS]
     if robot == "*":
-        puts += ["clock", "world/state", "sim/health", "batch/sense"]
+        puts += ["clock", "world/state", "sim/health", "batch/sense", "batch/status"]
     subs = [f"{rk}/cmd/*"] + (["batch/cmd/*"] if robot == "*" else [])
     return [
         _rule(f"{rid}-put", ["put"], puts),

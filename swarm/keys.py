@@ -58,7 +58,7 @@ KEYS: tuple[KeyDoc, ...] = (
         "swarm/{w}/robot/{robot}/status",
         "sim -> any",
         "RobotStatus",
-        "1 Hz simulated, and at the end",
+        "1 Hz simulated, and at the end, when subscribed",
     ),
     KeyDoc("swarm/{w}/robot/{robot}/event", "sim -> any", "RobotEvent", "on death and restart"),
     KeyDoc("swarm/{w}/robot/{robot}/sense", "sim -> agent", "SenseFrame", "every step"),
@@ -69,6 +69,12 @@ KEYS: tuple[KeyDoc, ...] = (
         "sim -> agent host",
         "SenseBatch",
         "every step, when subscribed",
+    ),
+    KeyDoc(
+        "swarm/{w}/batch/status",
+        "sim -> any",
+        "StatusBatch",
+        "1 Hz simulated, and at the end, when subscribed",
     ),
     KeyDoc(
         "swarm/{w}/batch/cmd/{host}",
@@ -166,6 +172,10 @@ class WorldKeys:
     @property
     def sense_batch(self) -> str:
         return f"{self.prefix}/batch/sense"
+
+    @property
+    def status_batch(self) -> str:
+        return f"{self.prefix}/batch/status"
 
     def cmd_batch(self, host: str) -> str:
         """A host's command batch; ``host`` names the host, not a robot of it."""

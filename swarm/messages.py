@@ -709,6 +709,24 @@ class SimHealth(Message):
 
 
 @message
+class StatusBatch(Message):
+    """Every robot's status of one tick in one sample, for observers of the whole world
+    (the monitor of ``swarm run``): one sample a simulated second, not one per robot."""
+
+    KIND = "status_batch"
+    tick: int
+    time: float
+    robots: tuple[str, ...]
+    statuses: tuple[RobotStatus, ...]
+
+    def check(self) -> None:
+        _require(
+            len(self.robots) == len(self.statuses),
+            "status_batch: robots and statuses differ in length",
+        )
+
+
+@message
 class SenseBatch(Message):
     """Every robot's sense frame of one tick in one sample, for agent hosts that drive
     several robots. Each frame is an encoded :class:`SenseFrame`, so that a host decodes

@@ -36,7 +36,7 @@ from swarm.messages import (
     ExchangeEvent,
     MessageError,
     RobotEvent,
-    RobotStatus,
+    StatusBatch,
     Telemetry,
     WorldState,
     decode,
@@ -269,7 +269,7 @@ class SwarmRun:
             k = self.keys
             for key, tag in (
                 (k.all_exchange_events, "exchange"),
-                (k.all_status, "status"),
+                (k.status_batch, "status_batch"),
                 (k.all_events, "event"),
                 (k.all_telemetry, "telemetry"),
                 (k.world_state, "world"),
@@ -403,8 +403,8 @@ class SwarmRun:
             self.drops.drop("unknown robot", item.key, "not a robot of this world")
             return
         try:
-            if tag == "status" and name:
-                self.metrics.add_status(name, decode(RobotStatus, item.payload))
+            if tag == "status_batch":
+                self._add_statuses(item.key, decode(StatusBatch, item.payload))
             elif tag == "telemetry" and name:
                 self.metrics.add_telemetry(name, decode(Telemetry, item.payload))
             elif tag == "event" and name:
@@ -429,6 +429,13 @@ class SwarmRun:
                     self.live_agents.discard(name)
         except MessageError as exc:
             self.drops.drop("invalid", item.key, str(exc))
+
+    def _add_statuses(self, key: str, batch: StatusBatch) -> None:
+        for name, status in zip(batch.robots, batch.statuses):
+            if name in self.metrics.robots:
+                self.metrics.add_status(name, status)
+            else:
+                self.drops.drop("unknown robot", key, f"no robot {name!r} in this world")
 
     # ---- results --------------------------------------------------------------------------
 

@@ -100,7 +100,9 @@ def test_a_recorder_killed_mid_run_leaves_a_readable_log(procs, tmp_path):
     assert all(i.what == "torn last frame" for i in reader.issues)
     assert samples, "the log must hold what was flushed"
     assert samples[-1].wall >= killed_wall - 1.0  # at most the last second is missing
-    statuses = [decode(RobotStatus, s.payload) for s in samples if s.key.endswith("/status")]
+    statuses = [
+        decode(RobotStatus, s.payload) for s in samples if s.key.endswith("/robot/r0/status")
+    ]
     assert statuses and statuses[-1].time >= status_at_kill.time - 1.0 * 50
     shown = swarm("info", str(log))
     assert shown.returncode == 0, shown.stderr

@@ -81,6 +81,7 @@ def test_documented_keys_are_the_ones_the_key_space_builds():
         rk.world.exchange_cell(3, 4),
         rk.world.exchange_all,
         rk.world.sense_batch,
+        rk.world.status_batch,
         rk.world.cmd_batch("h"),
     }
     templates = {k.template.format(w="w", robot="r", name="o", i=3, j=4, host="h") for k in KEYS}

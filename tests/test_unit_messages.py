@@ -37,6 +37,7 @@ from swarm.messages import (
     SonarGeometry,
     SonarPose,
     SonarScan,
+    StatusBatch,
     TaskCommand,
     TaskState,
     Telemetry,
@@ -73,6 +74,15 @@ SAMPLES = {
     "sense": SenseFrame(15, 1.5, ODOM, SONAR, FIDS, POWER, TASK, 1.5, 0),
     "sense_batch": SenseBatch(
         15, 1.5, ("r0",), (SenseFrame(15, 1.5, ODOM, SONAR, FIDS, POWER, TASK, 1.5, 0).encode(),)
+    ),
+    "status_batch": StatusBatch(
+        10,
+        1.0,
+        ("r0", "r1"),
+        (
+            RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True),
+            RobotStatus(1.0, True, 1.0, 0.5, 2, 3.0, 4.0, 5.0, -0.1, (1.0, 0.0), False),
+        ),
     ),
     "cmd_batch": CommandBatch(15, ("r0", "r1"), (0.5, 0.0), (-0.2, 0.1), (-1, 1)),
     "cmd_vel": VelocityCommand(15, 0.5, -0.2),
@@ -484,6 +494,15 @@ def test_reject_robot_status_with_too_few_levels():
     obj = unpack(SAMPLES["robot_status"])
     obj["levels"] = []
     rejects(RobotStatus, obj, "number of levels")
+
+
+def test_reject_a_status_batch_whose_robots_and_statuses_differ_or_whose_status_is_bad():
+    obj = unpack(SAMPLES["status_batch"])
+    obj["robots"] = ["r0"]
+    rejects(StatusBatch, obj, "robots and statuses differ")
+    obj = unpack(SAMPLES["status_batch"])
+    obj["statuses"][1]["levels"] = [1.5, 0.0]
+    rejects(StatusBatch, obj, "level outside")
 
 
 @pytest.mark.parametrize("ranges", [[-0.1], [1.0, -1e-9, 2.0]])
