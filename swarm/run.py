@@ -119,7 +119,7 @@ class SwarmRun:
         self.metrics = Metrics(self.names, cfg.world.dt, options.out / "metrics.csv")
         # The books' samples wait for the monitor's next look (at most 0.25 s): waking it
         # for each one cost an in-process run a fifth of its speed (swarm.transport.Inbox).
-        self.inbox = Inbox(quiet=("status", "telemetry", "event", "exchange"))
+        self.inbox = Inbox(quiet=tuple(self._books()))
         self.drops = DropCounter(log)
         self.children: list[Part] = []
         self.stop_requested = False
@@ -267,13 +267,7 @@ class SwarmRun:
                 bus = ZenohBus.open(Endpoints(connect=(endpoint,)), "monitor")
             self.children.append(sim)
             k = self.keys
-            for key, tag in (
-                (k.all_exchange_events, "exchange"),
-                (k.status_batch, "status_batch"),
-                (k.all_events, "event"),
-                (k.all_telemetry, "telemetry"),
-                (k.world_state, "world"),
-            ):
+            for tag, key in [*self._books().items(), ("world", k.world_state)]:
                 declared.append(bus.subscribe(key, self.inbox, tag))
             declared.append(bus.watch_liveliness(k.alive_sim, self.inbox, "sim"))
             declared.append(bus.watch_liveliness(k.alive_agents, self.inbox, "agent"))
@@ -429,6 +423,17 @@ class SwarmRun:
                     self.live_agents.discard(name)
         except MessageError as exc:
             self.drops.drop("invalid", item.key, str(exc))
+
+    def _books(self) -> dict[str, str]:
+        """What the monitor takes only to keep the books (metrics.csv, summary.json), by
+        inbox tag: samples that need not wake it (its inbox's quiet tags)."""
+        k = self.keys
+        return {
+            "exchange": k.all_exchange_events,
+            "status_batch": k.status_batch,
+            "event": k.all_events,
+            "telemetry": k.all_telemetry,
+        }
 
     def _add_statuses(self, key: str, batch: StatusBatch) -> None:
         for name, status in zip(batch.robots, batch.statuses):
