@@ -373,10 +373,10 @@ class SimDriver(StopOnSignal):
         """Every robot's status, on its own key and in one batch, to whoever subscribes;
         ``final``: at the end of the world, asking the transport who does, now."""
         e = self.engine
-        statuses = [e.status(i) for i in range(len(self.faces))]
+        statuses = [e.status(i).encode() for i in range(len(self.faces))]
         for face, status in zip(self.faces, statuses):
             if face.status.refresh() if final else face.status.matching:
-                face.status.put(status.encode())
+                face.status.put(status)
         batch = self.status_batch_pub
         if batch.refresh() if final else batch.matching:
             batch.put(StatusBatch(e.tick, e.time, e.names, tuple(statuses)).encode())

@@ -711,13 +711,15 @@ class SimHealth(Message):
 @message
 class StatusBatch(Message):
     """Every robot's status of one tick in one sample, for observers of the whole world
-    (the monitor of ``swarm run``): one sample a simulated second, not one per robot."""
+    (the monitor of ``swarm run``): one sample a simulated second, not one per robot.
+    Each status is an encoded :class:`RobotStatus`, as on the robot's own key."""
 
     KIND = "status_batch"
+    MAX_BIN = MAX_BLOB
     tick: int
     time: float
     robots: tuple[str, ...]
-    statuses: tuple[RobotStatus, ...]
+    statuses: tuple[bytes, ...]
 
     def check(self) -> None:
         _require(

@@ -36,6 +36,7 @@ from swarm.messages import (
     ExchangeEvent,
     MessageError,
     RobotEvent,
+    RobotStatus,
     StatusBatch,
     Telemetry,
     WorldState,
@@ -436,11 +437,14 @@ class SwarmRun:
         }
 
     def _add_statuses(self, key: str, batch: StatusBatch) -> None:
-        for name, status in zip(batch.robots, batch.statuses):
-            if name in self.metrics.robots:
-                self.metrics.add_status(name, status)
-            else:
+        for name, payload in zip(batch.robots, batch.statuses):
+            if name not in self.metrics.robots:
                 self.drops.drop("unknown robot", key, f"no robot {name!r} in this world")
+                continue
+            try:
+                self.metrics.add_status(name, decode(RobotStatus, payload))
+            except MessageError as exc:
+                self.drops.drop("invalid", key, f"{name}: {exc}")
 
     # ---- results --------------------------------------------------------------------------
 

@@ -80,8 +80,8 @@ SAMPLES = {
         1.0,
         ("r0", "r1"),
         (
-            RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True),
-            RobotStatus(1.0, True, 1.0, 0.5, 2, 3.0, 4.0, 5.0, -0.1, (1.0, 0.0), False),
+            RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True).encode(),
+            RobotStatus(1.0, True, 1.0, 0.5, 2, 3.0, 4.0, 5.0, -0.1, (1.0, 0.0), False).encode(),
         ),
     ),
     "cmd_batch": CommandBatch(15, ("r0", "r1"), (0.5, 0.0), (-0.2, 0.1), (-1, 1)),
@@ -496,13 +496,13 @@ def test_reject_robot_status_with_too_few_levels():
     rejects(RobotStatus, obj, "number of levels")
 
 
-def test_reject_a_status_batch_whose_robots_and_statuses_differ_or_whose_status_is_bad():
+def test_reject_a_status_batch_whose_robots_and_statuses_differ():
     obj = unpack(SAMPLES["status_batch"])
     obj["robots"] = ["r0"]
     rejects(StatusBatch, obj, "robots and statuses differ")
     obj = unpack(SAMPLES["status_batch"])
-    obj["statuses"][1]["levels"] = [1.5, 0.0]
-    rejects(StatusBatch, obj, "level outside")
+    obj["statuses"] = [1.0, 2.0]
+    rejects(StatusBatch, obj)
 
 
 @pytest.mark.parametrize("ranges", [[-0.1], [1.0, -1e-9, 2.0]])
