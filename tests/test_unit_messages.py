@@ -796,3 +796,17 @@ def test_only_a_batch_may_carry_bytes_and_not_too_many():
         decode(SenseBatch, SenseBatch(1, 0.1, ("r0",), (b"x" * (1 << 17),)).encode())
     with pytest.raises(MessageError, match="max_bin_len"):
         decode(Clock, pack({"_v": SCHEMA_VERSION, "_t": "clock", "tick": b"1", "time": 0.0}))
+
+
+def test_the_monitor_keeps_the_good_statuses_of_a_batch_and_counts_the_bad_one(tmp_path):
+    from swarm.config import load_config
+    from swarm.run import RunOptions, SwarmRun
+
+    run = SwarmRun(load_config("paper"), RunOptions(out=tmp_path, progress=False))
+    good = RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True)
+    bad = msgpack.packb({"_v": SCHEMA_VERSION, "_t": "robot_status", "time": float("nan")})
+    batch = StatusBatch(10, 1.0, ("r0", "r1", "ghost"), (good.encode(), bad, good.encode()))
+    run._add_statuses("swarm/run/batch/status", decode(StatusBatch, batch.encode()))
+    assert run.metrics.robots["r0"].final_status == good
+    assert run.metrics.robots["r1"].final_status is None
+    assert run.drops.as_dict() == {"invalid": 1, "unknown robot": 1}
