@@ -10,6 +10,9 @@ once (:mod:`swarm.experiment.preload`); each trial is a fork of it running the s
 A trial's results do not depend on how it was started: the same command, the same seeds.
 Trials over Zenoh keep starting fresh interpreters: their ``swarm run`` starts a process
 tree of its own, and a fork of a process that has touched Zenoh's runtime is not safe.
+
+As with any ``multiprocessing`` program, the server imports the launching program's
+``__main__`` (as ``__mp_main__``): ``python -m swarm`` and the ``swarm`` script are safe.
 """
 
 from __future__ import annotations

@@ -98,10 +98,11 @@ def _command(protocol: Protocol, trial: Trial, out: Path, jobs: int = 1) -> list
     ]
 
 
-def _start(command: list[str], folder: Path) -> TrialProcess:
+def _start(command: list[str], folder: Path, in_process: bool) -> TrialProcess:
     """A trial in process forks from the warm server (swarm.experiment.forked); a trial
-    over Zenoh is a fresh ``swarm run`` process tree."""
-    if command[command.index("--transport") + 1] == "inproc":
+    over Zenoh is a fresh ``swarm run`` process tree. ``command`` is ``python -m swarm
+    ...``; the fork runs what follows."""
+    if in_process:
         return ForkedTrial(command[3:], folder / "run.log")
     with (folder / "run.log").open("ab") as fh:
         return subprocess.Popen(
@@ -141,7 +142,12 @@ def run_trials(
                 folder = trial_dir(out, state.trial)
                 folder.mkdir(parents=True, exist_ok=True)
                 command = _command(protocol, state.trial, folder, jobs)
-                running[state.trial.name] = (state, _start(command, folder), time.monotonic())
+                in_process = protocol.transport == "inproc"
+                running[state.trial.name] = (
+                    state,
+                    _start(command, folder, in_process),
+                    time.monotonic(),
+                )
             progress.running = sorted(running)
             if on_progress:
                 on_progress(progress)
