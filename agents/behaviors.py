@@ -11,6 +11,10 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
+from agents import behavior_kernels as kernels
+from agents.frame_kernels import DETECTION_WIDTH, kind_code
 from swarm.config import BehaviorConfig
 from swarm.messages import Fiducial, SonarGeometry
 
@@ -44,6 +48,11 @@ def nearest(detections: Sequence[Fiducial], kind: str) -> Fiducial | None:
     return best
 
 
+def steer_gains(cfg: BehaviorConfig) -> np.ndarray:
+    """The gains in the order of :mod:`agents.behavior_kernels`."""
+    return np.array([getattr(cfg, name) for name in kernels.GAINS], dtype=np.float64)
+
+
 def steer(
     goal: Fiducial | None,
     ranges: Sequence[float],
@@ -58,35 +67,20 @@ def steer(
     The speed is planned to stop ``stop_range`` from the goal with ``cfg.brake_accel``.
     A Pioneer needs about 0.27 m of room to turn on the spot: when the way lies behind it
     and something is close in front, it backs up while it turns.
+
+    The agents call the compiled :func:`agents.behavior_kernels.behave` with a frame's
+    view; this is the same kernel for decoded messages.
     """
-    max_v, max_w = cfg.max_v, cfg.max_w
-    fx = fy = 0.0
-    goal_range = math.inf
-    if goal is not None:
-        goal_range = goal.range
-        fx += cfg.attract_gain * math.cos(goal.bearing)
-        fy += cfg.attract_gain * math.sin(goal.bearing)
-    fade = min(1.0, max(0.0, (goal_range - 0.5) / 1.0))
-    d0 = cfg.repel_distance
-    for r, c, s in zip(ranges, sonars.cos, sonars.sin):
-        if r < d0:
-            push = cfg.repel_gain * (1.0 / max(r, 0.05) - 1.0 / d0) * fade
-            fx -= push * c
-            fy -= push * s
-    d1 = cfg.robot_repel_distance
-    for d in detections:
-        if d.kind == "robot" and d.range < d1:
-            push = cfg.repel_gain * (1.0 / max(d.range, 0.1) - 1.0 / d1)
-            fx -= push * math.cos(d.bearing)
-            fy -= push * math.sin(d.bearing)
-    if fx == 0.0 and fy == 0.0:
-        return 0.0, 0.0
-    heading = math.atan2(fy, fx)
-    w = max(-max_w, min(max_w, cfg.turn_gain * heading))
-    if abs(heading) > math.pi / 2:
-        blocked = any(r < cfg.front_clearance for r, c in zip(ranges, sonars.cos) if c > 0.5)
-        return (-cfg.backup_speed if blocked else 0.0), w
-    v = max_v * math.cos(heading)
-    if goal is not None:
-        v = min(v, math.sqrt(2.0 * cfg.brake_accel * max(0.0, goal_range - stop_range)))
+    rows = [(-1.0, goal.range, goal.bearing)] if goal is not None else []  # -1: seeks it
+    rows += [(kind_code(d.kind), d.range, d.bearing) for d in detections]
+    table = np.array(rows, dtype=np.float64).reshape(-1, DETECTION_WIDTH)
+    v, w = kernels.steer(
+        0 if goal is not None else -1,
+        table,
+        np.array(ranges, dtype=np.float64),
+        np.array(sonars.cos),
+        np.array(sonars.sin),
+        steer_gains(cfg),
+        stop_range,
+    )
     return v, w

@@ -2,8 +2,10 @@
 
 Like a Gymnasium policy it can run alone (tests, notebooks): feed it
 :class:`~swarm.messages.SenseFrame` objects and it answers each with an
-:class:`AgentOutput`. The host in :mod:`agents.host` wires it to a transport; the
-knowledge exchange (hybrid mode) plugs in through :class:`ThresholdExchange`.
+:class:`AgentOutput`. The host in :mod:`agents.host` wires it to a transport and feeds it
+views of the frames' bytes (:meth:`AgentCore.on_view`, :mod:`agents.frames`), which cost
+a fraction of decoded messages; the knowledge exchange (hybrid mode) plugs in through
+:class:`ThresholdExchange`.
 """
 
 from __future__ import annotations
@@ -12,14 +14,29 @@ import random
 from dataclasses import dataclass
 from typing import Protocol
 
-from agents.behaviors import Sonars, nearest, steer
+import numpy as np
+
+from agents.behavior_kernels import WORK, behave
+from agents.behaviors import Sonars, steer_gains
+from agents.frames import FrameView, read_frame, view_of
 from agents.knowledge import ExpertState
 from agents.learning import ACTIONS, QLearner, RewardCounter, state_index
-from swarm.config import SwarmConfig
-from swarm.messages import SenseFrame, TaskCommand, Telemetry, VelocityCommand
+from swarm.config import RESOURCE_TYPES, BehaviorConfig, SwarmConfig
+from swarm.messages import (
+    Fiducial,
+    Fiducials,
+    Odometry,
+    Power,
+    SenseFrame,
+    SonarScan,
+    TaskCommand,
+    TaskState,
+    Telemetry,
+    VelocityCommand,
+)
 
 MODES = ("random", "rl", "hybrid")
-_STATION_KIND = {"refuel_R": ("station_R", 0), "refuel_B": ("station_B", 1)}
+_REFUELS = {"refuel_R": 0, "refuel_B": 1}  # the resource that each refuel fills
 
 
 class ThresholdExchange(Protocol):
@@ -32,13 +49,13 @@ class ThresholdExchange(Protocol):
     shared its state of the tick (this agent may ask its peers).
     """
 
-    def on_frame(self, core: AgentCore, frame: SenseFrame) -> None: ...
+    def on_frame(self, core: AgentCore, frame: FrameView) -> None: ...
 
-    def on_death(self, core: AgentCore, frame: SenseFrame) -> None: ...
+    def on_death(self, core: AgentCore, frame: FrameView) -> None: ...
 
-    def share(self, core: AgentCore, frame: SenseFrame) -> None: ...
+    def share(self, core: AgentCore, frame: FrameView) -> None: ...
 
-    def ask(self, core: AgentCore, frame: SenseFrame) -> None: ...
+    def ask(self, core: AgentCore, frame: FrameView) -> None: ...
 
     def on_new_world(self, core: AgentCore) -> None:
         """The simulator came back: forget the state of ticks that may happen again."""
@@ -48,16 +65,16 @@ class ThresholdExchange(Protocol):
 class FixedThresholds:
     """random and rl modes: thresholds stay as drawn."""
 
-    def on_frame(self, core: AgentCore, frame: SenseFrame) -> None:
+    def on_frame(self, core: AgentCore, frame: FrameView) -> None:
         return None
 
-    def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
+    def on_death(self, core: AgentCore, frame: FrameView) -> None:
         return None
 
-    def share(self, core: AgentCore, frame: SenseFrame) -> None:
+    def share(self, core: AgentCore, frame: FrameView) -> None:
         return None
 
-    def ask(self, core: AgentCore, frame: SenseFrame) -> None:
+    def ask(self, core: AgentCore, frame: FrameView) -> None:
         return None
 
     def on_new_world(self, core: AgentCore) -> None:
@@ -69,6 +86,34 @@ class AgentOutput:
     velocity: VelocityCommand
     task: TaskCommand | None  # only when the actuator changes
     telemetry: Telemetry | None  # once per simulated second and at each decision
+
+
+_kernels_loaded = False
+
+
+def load_kernels() -> None:
+    """Compile the agents' kernels (or load them from numba's cache) once per process,
+    with the argument types of a tick, so that no tick pays for it."""
+    global _kernels_loaded
+    if _kernels_loaded:
+        return
+    frame = SenseFrame(
+        0,
+        0.0,
+        Odometry(0.0, 1.0, 1.0, 0.0, 0.0, 0.0),
+        SonarScan(0.0, (5.0, 0.2)),
+        Fiducials(0.0, (Fiducial("task", 4, 1.0, 0.5), Fiducial("robot", -1, 0.5, -0.5))),
+        Power(0.0, RESOURCE_TYPES, (1.0, 0.5), (False, True)),
+        TaskState(0.0, True, False, 0.0),
+        0.0,
+        0,
+    )
+    view = read_frame(frame.encode())
+    gains = steer_gains(BehaviorConfig())
+    two = np.array([1.0, 0.0])
+    for action in range(len(ACTIONS)):
+        behave(view.data, action, two, two, gains)
+    _kernels_loaded = True
 
 
 def agent_rng(seed: int, robot: str, stream: str) -> random.Random:
@@ -96,9 +141,13 @@ class AgentCore:
     ) -> None:
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
+        load_kernels()
         self.cfg = cfg
         self.mode = mode
         self.sonars = sonars
+        self._sonar_cos = np.array(sonars.cos, dtype=np.float64)
+        self._sonar_sin = np.array(sonars.sin, dtype=np.float64)
+        self._gains = steer_gains(cfg.behavior)
         self.exchange = exchange or FixedThresholds()
         self.ticks_per_second = ticks_per_second
         self.thresholds = initial_thresholds(cfg, seed, robot)
@@ -112,7 +161,7 @@ class AgentCore:
         self.actuator: bool | None = False  # None: unknown, say it at the next frame
         self.last_reward = 0.0
         self.exchanges = 0  # fusions that changed this agent's thresholds
-        self.last_frame: SenseFrame | None = None
+        self.last_frame: FrameView | None = None
         # Per resource: it has been below its threshold since its last completed refuel.
         self.needs_turnaround = [False, False]
 
@@ -133,7 +182,7 @@ class AgentCore:
             return self.learner.rng.randrange(len(ACTIONS))
         return self.learner.choose(state)
 
-    def _finished(self, frame: SenseFrame, state: int) -> bool:
+    def _finished(self, frame: FrameView, state: int) -> bool:
         """The action has finished: the state changed, its refuel reached full_level, or it
         timed out (METHOD.md's reading of "the action has finished")."""
         if state != self.action_state:
@@ -141,11 +190,11 @@ class AgentCore:
         if frame.time - self.action_start >= self.cfg.learning.action_timeout_s - 1e-9:
             return True
         name = ACTIONS[self.action] if self.action is not None else ""
-        if name in _STATION_KIND:
-            return frame.power.levels[_STATION_KIND[name][1]] >= self.cfg.learning.full_level
+        if name in _REFUELS:
+            return frame.levels[_REFUELS[name]] >= self.cfg.learning.full_level
         return False
 
-    def _track_step(self, frame: SenseFrame) -> None:
+    def _track_step(self, frame: FrameView) -> None:
         """Count this step for the reward of the running action.
 
         A refuel counts as completed (c_t) when it "turned a resource around": the level had
@@ -153,19 +202,23 @@ class AgentCore:
         level that never ran low earns nothing, or an agent could farm c_t by stepping on
         and off a station.
         """
-        levels = frame.power.levels
+        levels = frame.levels
         below = False
         full = self.cfg.learning.full_level
         for k, (x, t) in enumerate(zip(levels, self.thresholds)):
             if x < t:
                 below = True
                 self.needs_turnaround[k] = True
-            elif x >= full and self.needs_turnaround[k] and frame.power.refilling[k]:
+            elif x >= full and self.needs_turnaround[k] and frame.refilling[k]:
                 self.needs_turnaround[k] = False
                 self.counter.refuel_completed = True
-        self.counter.add_step(frame.task.working, below)
+        self.counter.add_step(frame.working, below)
 
     def on_sense(self, frame: SenseFrame) -> AgentOutput:
+        """Answer a decoded frame (tests, notebooks): as :meth:`on_view` answers its view."""
+        return self.on_view(view_of(frame))
+
+    def on_view(self, frame: FrameView) -> AgentOutput:
         if self.last_frame is None:
             self.deaths = frame.deaths  # an agent joining an old robot: its deaths are history
         died = frame.deaths > self.deaths
@@ -176,7 +229,7 @@ class AgentCore:
             self.exchange.on_death(self, frame)
         self.exchange.on_frame(self, frame)
         full = self.cfg.learning.full_level
-        state = state_index(frame.power.levels, self.thresholds, full)
+        state = state_index(frame.levels, self.thresholds, full)
         decision = False
         if self.action is None:
             self.action = self._choose(state)
@@ -194,7 +247,7 @@ class AgentCore:
                 decision = True
         self.last_frame = frame
         if frame.tick % self.ticks_per_second == 0:
-            self.expert.update(frame.lifetime, frame.task.points)
+            self.expert.update(frame.lifetime, frame.points)
         v, w, actuator = self._behave(frame)
         task = None
         if actuator != self.actuator:
@@ -205,45 +258,29 @@ class AgentCore:
             telemetry = self.telemetry(frame, decision)
         return AgentOutput(VelocityCommand(frame.tick, v, w), task, telemetry)
 
-    def _start(self, frame: SenseFrame, state: int) -> None:
+    def _start(self, frame: FrameView, state: int) -> None:
         self.action_state = state
         self.action_start = frame.time
         self.counter = RewardCounter()
 
     # ---- behaviour -----------------------------------------------------------------------
 
-    def _behave(self, frame: SenseFrame) -> tuple[float, float, bool]:
+    def _behave(self, frame: FrameView) -> tuple[float, float, bool]:
         """The running action's potential-field behaviour: (v, w, task actuator)."""
-        b = self.cfg.behavior
-        name = ACTIONS[self.action] if self.action is not None else "work"
-        detections = frame.fiducials.detections
-        if name in _STATION_KIND:
-            kind, k = _STATION_KIND[name]
-            if frame.power.refilling[k]:
-                return 0.0, 0.0, False  # on the station: stand and fill up
-            goal = nearest(detections, kind)
-            actuator = False
-            stop_range = b.station_stop_range
-        else:
-            goal = nearest(detections, "task")
-            actuator = True
-            stop_range = b.settle_range
-            if frame.task.in_area and (goal is None or goal.range <= b.settle_range):
-                return 0.0, 0.0, True
-        v, w = steer(goal, frame.sonar.ranges, self.sonars, detections, b, stop_range)
-        return v, w, actuator
+        action = self.action if self.action is not None else WORK
+        return behave(frame.data, action, self._sonar_cos, self._sonar_sin, self._gains)
 
     # ---- telemetry -----------------------------------------------------------------------
 
     def telemetry(
         self,
-        frame: SenseFrame,
+        frame: FrameView,
         decision: bool,
         final: bool = False,
         at: tuple[int, float] | None = None,
     ) -> Telemetry:
         """The learning state; ``at`` (tick, time) stamps a sample taken after ``frame``."""
-        state = state_index(frame.power.levels, self.thresholds, self.cfg.learning.full_level)
+        state = state_index(frame.levels, self.thresholds, self.cfg.learning.full_level)
         tick, time = at if at is not None else (frame.tick, frame.time)
         return Telemetry(
             tick,

@@ -33,12 +33,12 @@ from swarm.messages import (
     ExchangeEvent,
     ExchangeQuery,
     MessageError,
-    SenseFrame,
     decode,
 )
 
 if TYPE_CHECKING:
     from agents.core import AgentCore
+    from agents.frames import FrameView
 
 log = logging.getLogger("swarm.exchange")
 
@@ -112,7 +112,7 @@ class KnowledgeExchange:
 
     # ---- ThresholdExchange ---------------------------------------------------------------
 
-    def on_frame(self, core: AgentCore, frame: SenseFrame) -> None:
+    def on_frame(self, core: AgentCore, frame: FrameView) -> None:
         """At the tick boundary: fuse the offers that askers left during the last tick."""
         if not self.pending:
             return  # most ticks: no offer (appended to and replaced only under the lock)
@@ -132,14 +132,12 @@ class KnowledgeExchange:
             self.answered = set()
         self.death_pending = False
 
-    def on_death(self, core: AgentCore, frame: SenseFrame) -> None:
+    def on_death(self, core: AgentCore, frame: FrameView) -> None:
         self.death_pending = True  # asked after this frame is answered, see ask
 
-    def share(self, core: AgentCore, frame: SenseFrame) -> None:
+    def share(self, core: AgentCore, frame: FrameView) -> None:
         """The agent's state as of this tick is final: answer queries of this tick from it."""
-        snap = Snapshot(
-            frame.tick, tuple(core.thresholds), core.expert.value, frame.odom.x, frame.odom.y
-        )
+        snap = Snapshot(frame.tick, tuple(core.thresholds), core.expert.value, frame.x, frame.y)
         with self.lock:
             self.snapshots[frame.tick] = snap
             while len(self.snapshots) > SNAPSHOTS_KEPT:
@@ -151,7 +149,7 @@ class KnowledgeExchange:
                 self.lock.notify_all()
         self._move_to(snap.x, snap.y)
 
-    def ask(self, core: AgentCore, frame: SenseFrame) -> None:
+    def ask(self, core: AgentCore, frame: FrameView) -> None:
         """Ask, if it is time (after every hosted agent has shared its state of the tick)."""
         if not self.death_pending and frame.tick % self.period_ticks != self.phase:
             return
@@ -173,7 +171,7 @@ class KnowledgeExchange:
     def _fuse(
         self,
         core: AgentCore,
-        frame: SenseFrame,
+        frame: FrameView,
         role: str,
         offers: list[Offer],
         dropped: int,

@@ -32,6 +32,7 @@ from agents import checkpoint
 from agents.behaviors import Sonars
 from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
+from agents.frames import FrameView, read_frame
 from agents.scheduler import HostScheduler
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig
@@ -41,7 +42,6 @@ from swarm.messages import (
     CommandBatch,
     MessageError,
     SenseBatch,
-    SenseFrame,
     SonarGeometry,
     WorldState,
     decode,
@@ -86,7 +86,7 @@ class _Agent:
             self.cmd_vel = bus.publisher(keys.cmd_vel, express=True)
             self.cmd_task = bus.publisher(keys.cmd_task)
         self.core: AgentCore | None = None
-        self.pending: SenseFrame | None = None
+        self.pending: FrameView | None = None
         self.robot_alive = False
         self.checkpoint: Path | None = None
         self.checkpoint_time: float | None = None  # simulated s of the last checkpoint
@@ -373,11 +373,11 @@ class AgentHost(StopOnSignal):
         if agent is None or agent.core is None:
             return
         try:
-            frame = decode(SenseFrame, payload)
+            frame = read_frame(payload)
         except MessageError as exc:
             self.drops.drop("invalid", key, str(exc))
             return
-        if len(frame.sonar.ranges) != len(agent.core.sonars.cos):
+        if frame.sonar_count != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return
         if agent.pending is not None:
@@ -415,7 +415,7 @@ class AgentHost(StopOnSignal):
             if pub is not None and payload:
                 pub.put(payload)
 
-    def share_tick(self, agents: list[_Agent]) -> list[tuple[_Agent, SenseFrame, AgentOutput]]:
+    def share_tick(self, agents: list[_Agent]) -> list[tuple[_Agent, FrameView, AgentOutput]]:
         """The first half of a tick: each agent answers its frame and shares its state.
 
         Then :meth:`finish_tick`: each asks its peers if it is time, then the commands go
@@ -426,11 +426,11 @@ class AgentHost(StopOnSignal):
         for agent in agents:
             core, frame = agent.core, agent.pending
             assert core is not None and frame is not None
-            answers.append((agent, frame, core.on_sense(frame)))
+            answers.append((agent, frame, core.on_view(frame)))
             core.exchange.share(core, frame)
         return answers
 
-    def finish_tick(self, answers: list[tuple[_Agent, SenseFrame, AgentOutput]]) -> None:
+    def finish_tick(self, answers: list[tuple[_Agent, FrameView, AgentOutput]]) -> None:
         """The commands first, the simulator's next step waits on them; then the telemetry
         and the checkpoints, which the host sends while the simulator steps."""
         for agent, frame, _ in answers:

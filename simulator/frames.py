@@ -18,8 +18,8 @@ import msgpack
 import numpy as np
 
 from simulator import kernels, step_kernels
-from simulator.jit import compiled
 from swarm.config import RESOURCE_TYPES
+from swarm.jit import compiled
 from swarm.messages import SCHEMA_VERSION, SenseFrame
 
 _BIG_ENDIAN = sys.byteorder == "big"

@@ -20,7 +20,7 @@ import math
 
 import numpy as np
 
-from simulator.jit import compiled
+from swarm.jit import compiled
 
 # The grid has at most about this many cells per robot, however far apart the robots are
 # (a robot flung far away must not make the grid huge): cells then grow beyond the reach,

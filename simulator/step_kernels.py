@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from simulator.jit import compiled
+from swarm.jit import compiled
 
 
 @compiled

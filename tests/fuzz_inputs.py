@@ -20,7 +20,9 @@ COMPILED = [
     "simulator.kernels",
     "simulator.step_kernels",
     "simulator.frames",
-    "simulator.jit",
+    "agents.frame_kernels",
+    "agents.behavior_kernels",
+    "swarm.jit",
     "numba",
     "llvmlite",
 ]

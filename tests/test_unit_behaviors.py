@@ -5,12 +5,15 @@ from __future__ import annotations
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from agents.behaviors import Sonars, nearest, steer
 from agents.core import AgentCore
+from agents.frames import read_frame
 from simulator.engine import Engine
-from swarm.config import BehaviorConfig, load_config, with_robots
-from swarm.messages import Fiducial
+from swarm.config import RESOURCE_TYPES, BehaviorConfig, load_config, with_robots
+from swarm.messages import Fiducial, Fiducials, Odometry, Power, SenseFrame, SonarScan, TaskState
 
 CFG = load_config("paper")
 B = BehaviorConfig()
@@ -192,3 +195,86 @@ def test_closed_loop_robot_refuels():
     assert max_v <= 0.5 + 1e-9 and max_w <= math.radians(90) + 1e-9
     assert max_v > 0.1  # it did drive
     assert engine.time == pytest.approx(300.0)
+
+
+def _python_steer(goal, ranges, sonars, detections, cfg, stop_range=0.0):
+    """The behaviour as it was written in Python before it was compiled: the reference
+    that the kernel must match bit for bit, or seeded runs would change their results."""
+    max_v, max_w = cfg.max_v, cfg.max_w
+    fx = fy = 0.0
+    goal_range = math.inf
+    if goal is not None:
+        goal_range = goal.range
+        fx += cfg.attract_gain * math.cos(goal.bearing)
+        fy += cfg.attract_gain * math.sin(goal.bearing)
+    fade = min(1.0, max(0.0, (goal_range - 0.5) / 1.0))
+    d0 = cfg.repel_distance
+    for r, c, s in zip(ranges, sonars.cos, sonars.sin):
+        if r < d0:
+            push = cfg.repel_gain * (1.0 / max(r, 0.05) - 1.0 / d0) * fade
+            fx -= push * c
+            fy -= push * s
+    d1 = cfg.robot_repel_distance
+    for d in detections:
+        if d.kind == "robot" and d.range < d1:
+            push = cfg.repel_gain * (1.0 / max(d.range, 0.1) - 1.0 / d1)
+            fx -= push * math.cos(d.bearing)
+            fy -= push * math.sin(d.bearing)
+    if fx == 0.0 and fy == 0.0:
+        return 0.0, 0.0
+    heading = math.atan2(fy, fx)
+    w = max(-max_w, min(max_w, cfg.turn_gain * heading))
+    if abs(heading) > math.pi / 2:
+        blocked = any(r < cfg.front_clearance for r, c in zip(ranges, sonars.cos) if c > 0.5)
+        return (-cfg.backup_speed if blocked else 0.0), w
+    v = max_v * math.cos(heading)
+    if goal is not None:
+        v = min(v, math.sqrt(2.0 * cfg.brake_accel * max(0.0, goal_range - stop_range)))
+    return v, w
+
+
+_ranges = st.lists(st.floats(0.0, 5.0), min_size=8, max_size=8)
+_detection = st.builds(
+    Fiducial,
+    st.sampled_from(["station_R", "station_B", "task", "robot", "beacon"]),
+    st.integers(-1, 9),
+    st.floats(0.0, 8.0),
+    st.floats(-math.pi, math.pi),
+)
+
+
+@settings(max_examples=500, deadline=None)
+@given(_ranges, st.lists(_detection, max_size=6), st.sampled_from([0, 1, 2, None]))
+def test_the_compiled_behaviour_is_the_python_one_bit_for_bit(ranges, detections, action):
+    """An agent's compiled answer to a frame (the view path) is the Python potential
+    field's, to the last bit, for every action and any sonar and detections."""
+    frame = SenseFrame(
+        7,
+        0.7,
+        Odometry(0.7, 1.0, 1.0, 0.0, 0.0, 0.0),
+        SonarScan(0.7, tuple(ranges)),
+        Fiducials(0.7, tuple(detections)),
+        Power(0.7, RESOURCE_TYPES, (0.5, 0.5), (False, False)),
+        TaskState(0.7, bool(len(detections) % 2), False, 0.0),
+        7.0,
+        0,
+    )
+    agent = AgentCore(CFG, "rl", 1, "r0", SONARS)
+    agent.action = action
+    v, w, actuator = agent._behave(read_frame(frame.encode()))
+    name = ("refuel_R", "refuel_B", "work", "work")[3 if action is None else action]
+    if name == "work":
+        goal = nearest(detections, "task")
+        settled = frame.task.in_area and (goal is None or goal.range <= B.settle_range)
+        expected = (
+            (0.0, 0.0)
+            if settled
+            else _python_steer(goal, ranges, SONARS, detections, B, B.settle_range)
+        )
+        assert actuator
+    else:
+        goal = nearest(detections, "station_R" if name == "refuel_R" else "station_B")
+        expected = _python_steer(goal, ranges, SONARS, detections, B, B.station_stop_range)
+        assert not actuator
+    assert (v, w) == expected
+    assert [math.copysign(1.0, x) for x in (v, w)] == [math.copysign(1.0, x) for x in expected]

@@ -1,4 +1,4 @@
-"""simulator.jit: a cached kernel that calls kernels of another file is compiled again when
+"""swarm.jit: a cached kernel that calls kernels of another file is compiled again when
 that file changes (numba's own cache would keep running the callee as it was)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import textwrap
 from pathlib import Path
 
 CALLEE = """
-from simulator.jit import compiled
+from swarm.jit import compiled
 
 @compiled
 def step(x):
@@ -20,7 +20,7 @@ CALLER = """
 from functools import partial
 
 import callee
-from simulator.jit import compiled
+from swarm.jit import compiled
 
 @partial(compiled, depends_on=(callee,))
 def twice(x):

@@ -17,13 +17,13 @@ def test_in_process_ticks_run_in_the_simulators_thread(tmp_path, monkeypatch, pe
     """Every frame of the run is answered in the simulator's thread, with no thread
     handoff, and the run still completes with every robot's agent answering."""
     threads: list[str] = []
-    on_sense = AgentCore.on_sense
+    on_view = AgentCore.on_view
 
     def recording(self, frame):
         threads.append(threading.current_thread().name)
-        return on_sense(self, frame)
+        return on_view(self, frame)
 
-    monkeypatch.setattr(AgentCore, "on_sense", recording)
+    monkeypatch.setattr(AgentCore, "on_view", recording)
     cfg = load_config("paper")
     options = RunOptions(
         robots=3,

@@ -1,4 +1,4 @@
-"""numba's ``njit`` with its on-disk cache, for the simulator's compiled kernels."""
+"""numba's ``njit`` with its on-disk cache, for the simulator's and the agents' kernels."""
 
 from __future__ import annotations
 

@@ -1,0 +1,354 @@
+"""A sense frame's numbers read straight from its msgpack bytes, in one compiled pass.
+
+Decoding a frame into :class:`~swarm.messages.SenseFrame` objects costs about 10 us, most
+of it building the objects, when an agent needs a few numbers and its sonar and fiducial
+arrays. :func:`read_sense_frame` reads the bytes into one float64 array (the layout below)
+and checks what :func:`swarm.messages.decode` checks. It reads the forms that
+msgpack-python and the simulator's encoder write; for any other (a float32, the map's keys
+in another order, a non-ASCII string, an integer beyond 2**53) it gives up, and the
+caller decodes the frame the slow way, which gives the same values or the precise error.
+Every byte is bounds-checked before it is read: a received payload may be anything.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.jit import compiled
+
+# The output array: the scalars, then the sonar ranges, then the detections, each as
+# (kind code, range, bearing). Booleans are 0.0 or 1.0; the two resources go in
+# RESOURCE_TYPES order.
+TICK, TIME, X, Y, YAW, V, W = 0, 1, 2, 3, 4, 5, 6
+LEVELS, REFILLING, IN_AREA, WORKING, POINTS, LIFETIME, DEATHS = 7, 9, 11, 12, 13, 14, 15
+SONARS, DETECTIONS = 16, 17  # the counts
+HEAD = 18  # where the sonar ranges start
+DETECTION_WIDTH = 3
+
+# Detection kinds as codes: a marker of any other kind is OTHER, which no behaviour seeks.
+STATION_R, STATION_B, TASK, ROBOT, OTHER = 0, 1, 2, 3, 4
+KIND_NAMES = ("station_R", "station_B", "task", "robot")
+
+READ = 0
+NOT_READ = -1  # a form the fast path does not read: decode the frame the slow way
+INVALID = -2  # not a valid frame: the slow way gives the precise error
+
+_MAX_ITEMS = 4096  # swarm.messages._MAX_ITEMS
+_MAX_STR = 256
+_EXACT = 1 << 53  # integers beyond this do not survive float64: the slow way
+_RESOURCES = 2  # len(RESOURCE_TYPES); agents/frames.py checks it
+_FIELDS = (9, 6, 2, 2, 4, 4, 4)  # frame, odom, sonar, fiducials, fiducial, power, task
+
+
+def kind_code(kind: str) -> float:
+    """A detection kind's code, as :func:`read_sense_frame` writes it."""
+    return float(KIND_NAMES.index(kind)) if kind in KIND_NAMES else float(OTHER)
+
+
+def output_size(payload_length: int) -> int:
+    """An output array long enough for any frame of this many bytes (a sonar range takes
+    at least a byte, a detection at least five)."""
+    return HEAD + payload_length
+
+
+@compiled
+def _array(buf: bytes, p: int) -> tuple[int, int]:
+    """(item count, next position) of an array header at ``p``; count NOT_READ if none."""
+    n = len(buf)
+    if p >= n:
+        return INVALID, p
+    b = np.int64(buf[p])
+    if 0x90 <= b <= 0x9F:
+        return b - 0x90, p + 1
+    if b == 0xDC and p + 2 < n:
+        count = (np.int64(buf[p + 1]) << 8) | np.int64(buf[p + 2])
+        return (count if count <= _MAX_ITEMS else INVALID), p + 3
+    return NOT_READ, p
+
+
+@compiled
+def _uint(buf: bytes, p: int, size: int) -> int:
+    """``size`` big-endian bytes at ``p`` (8 bytes wrap to int64, as two's complement)."""
+    x = 0
+    for k in range(size):
+        x = (x << 8) | np.int64(buf[p + k])
+    return x
+
+
+@compiled
+def _integer(buf: bytes, p: int) -> tuple[int, int, int]:
+    """(status, value, next position) of an integer at ``p``."""
+    n = len(buf)
+    if p >= n:
+        return INVALID, 0, p
+    b = np.int64(buf[p])
+    if b <= 0x7F:
+        return READ, b, p + 1
+    if b >= 0xE0:
+        return READ, b - 256, p + 1
+    if 0xCC <= b <= 0xD3:
+        signed = b >= 0xD0
+        size = 1 << (b - (0xD0 if signed else 0xCC))
+        if p + size >= n:
+            return INVALID, 0, p
+        if size == 8 and not signed and buf[p + 1] >= 0x80:
+            return NOT_READ, 0, p  # beyond int64
+        x = _uint(buf, p + 1, size)
+        if signed and size < 8 and x >= 1 << (8 * size - 1):
+            x -= 1 << (8 * size)
+        if x > _EXACT or x < -_EXACT:
+            return NOT_READ, 0, p
+        return READ, x, p + 1 + size
+    if b == 0xCA or b == 0xCB or b == 0xC2 or b == 0xC3 or b == 0xC0 or 0xA0 <= b <= 0xBF:
+        return INVALID, 0, p  # a float, a bool, nil or a string: not an integer
+    return NOT_READ, 0, p
+
+
+@compiled
+def _number(buf: bytes, p: int) -> tuple[int, float, int]:
+    """(status, value, next position) of a float (or an integer, as decode takes one) at
+    ``p``."""
+    n = len(buf)
+    if p < n and buf[p] == 0xCB:
+        if p + 8 >= n:
+            return INVALID, 0.0, p
+        x = np.int64(_uint(buf, p + 1, 8)).view(np.float64)  # msgpack's big-endian bits
+        if x - x != 0.0:
+            return INVALID, 0.0, p  # NaN or infinity
+        return READ, x, p + 9
+    if p < n and buf[p] == 0xCA:
+        return NOT_READ, 0.0, p  # a float32
+    status, i, q = _integer(buf, p)
+    return status, float(i), q
+
+
+@compiled
+def _boolean(buf: bytes, p: int) -> tuple[int, float, int]:
+    if p >= len(buf):
+        return INVALID, 0.0, p
+    b = np.int64(buf[p])
+    if b == 0xC2 or b == 0xC3:
+        return READ, (1.0 if b == 0xC3 else 0.0), p + 1
+    return INVALID, 0.0, p
+
+
+@compiled
+def _string(buf: bytes, p: int) -> tuple[int, int, int]:
+    """(status, start, end) of an ASCII string at ``p``; NOT_READ for other strings."""
+    n = len(buf)
+    if p >= n:
+        return INVALID, p, p
+    b = np.int64(buf[p])
+    if 0xA0 <= b <= 0xBF:
+        start, size = p + 1, b - 0xA0
+    elif b == 0xD9 and p + 1 < n:
+        start, size = p + 2, np.int64(buf[p + 1])
+    else:
+        return NOT_READ, p, p
+    end = start + size
+    if end > n or size > _MAX_STR:
+        return NOT_READ, p, p
+    for k in range(start, end):
+        if buf[k] >= 0x80:
+            return NOT_READ, p, p
+    return READ, start, end
+
+
+@compiled
+def _is(buf: bytes, start: int, end: int, text: bytes) -> bool:
+    if end - start != len(text):
+        return False
+    for k in range(end - start):  # noqa: SIM110 - numba compiles loops, not generators
+        if buf[start + k] != text[k]:
+            return False
+    return True
+
+
+@compiled
+def _kind(buf: bytes, start: int, end: int) -> float:
+    if _is(buf, start, end, b"station_R"):
+        return float(STATION_R)
+    if _is(buf, start, end, b"station_B"):
+        return float(STATION_B)
+    if _is(buf, start, end, b"task"):
+        return float(TASK)
+    if _is(buf, start, end, b"robot"):
+        return float(ROBOT)
+    return float(OTHER)
+
+
+@compiled
+def _record(buf: bytes, p: int, fields: int) -> tuple[int, int]:
+    """(status, next position) of the header of a positional record of ``fields``."""
+    count, q = _array(buf, p)
+    if count < 0:
+        return count, p
+    return (READ if count == fields else INVALID), q
+
+
+@compiled
+def _stamped(buf: bytes, p: int, fields: int) -> tuple[int, int]:
+    """(status, next position) past the header and time stamp of a sensor's record."""
+    status, p = _record(buf, p, fields)
+    if status != READ:
+        return status, p
+    status, stamp, p = _number(buf, p)
+    return status, p
+
+
+@compiled
+def _envelope(buf: bytes, schema_version: int) -> tuple[int, int]:
+    """(status, position of the fields' array) of ``{"_v": <schema_version>, "_t":
+    "sense", "f": [...]}``."""
+    if len(buf) < 1 or buf[0] != 0x83:
+        return NOT_READ, 0
+    status, start, end = _string(buf, 1)
+    if status != READ or not _is(buf, start, end, b"_v"):
+        return NOT_READ, 0
+    status, version, p = _integer(buf, end)
+    if status != READ or version != schema_version:
+        return NOT_READ, 0
+    status, start, end = _string(buf, p)
+    if status != READ or not _is(buf, start, end, b"_t"):
+        return NOT_READ, 0
+    status, start, end = _string(buf, end)
+    if status != READ or not _is(buf, start, end, b"sense"):
+        return NOT_READ, 0
+    status, start, end = _string(buf, end)
+    if status != READ or not _is(buf, start, end, b"f"):
+        return NOT_READ, 0
+    return READ, end
+
+
+@compiled
+def read_sense_frame(buf: bytes, out: np.ndarray, schema_version: int) -> int:  # noqa: C901
+    """Read a sense frame's bytes into ``out`` (at least :func:`output_size` long):
+    READ, NOT_READ or INVALID. One pass, field by field."""
+    status, p = _envelope(buf, schema_version)
+    if status != READ:
+        return status
+    status, p = _record(buf, p, _FIELDS[0])
+    if status != READ:
+        return status
+    status, tick, p = _integer(buf, p)
+    if status != READ:
+        return status
+    out[TICK] = float(tick)
+    status, out[TIME], p = _number(buf, p)
+    if status != READ:
+        return status
+    # odom: time, x, y, yaw, v, w
+    status, p = _record(buf, p, _FIELDS[1])
+    if status != READ:
+        return status
+    for k in range(6):
+        status, x, p = _number(buf, p)
+        if status != READ:
+            return status
+        if k > 0:
+            out[X + k - 1] = x
+    # sonar: time, ranges
+    status, p = _stamped(buf, p, _FIELDS[2])
+    if status != READ:
+        return status
+    sonars, p = _array(buf, p)
+    if sonars < 0:
+        return sonars
+    if HEAD + sonars > len(out):
+        return NOT_READ
+    for k in range(sonars):
+        status, x, p = _number(buf, p)
+        if status != READ:
+            return status
+        if x < 0.0:
+            return INVALID
+        out[HEAD + k] = x
+    out[SONARS] = float(sonars)
+    # fiducials: time, detections of (kind, id, range, bearing)
+    status, p = _stamped(buf, p, _FIELDS[3])
+    if status != READ:
+        return status
+    detections, p = _array(buf, p)
+    if detections < 0:
+        return detections
+    row = HEAD + sonars
+    if row + DETECTION_WIDTH * detections > len(out):
+        return NOT_READ
+    for _detection in range(detections):
+        status, p = _record(buf, p, _FIELDS[4])
+        if status != READ:
+            return status
+        status, start, end = _string(buf, p)
+        if status != READ:
+            return status
+        status, ident, p = _integer(buf, end)
+        if status != READ:
+            return status
+        status, range_, p = _number(buf, p)
+        if status != READ:
+            return status
+        if range_ < 0.0:
+            return INVALID
+        status, bearing, p = _number(buf, p)
+        if status != READ:
+            return status
+        out[row] = _kind(buf, start, end)
+        out[row + 1] = range_
+        out[row + 2] = bearing
+        row += DETECTION_WIDTH
+    out[DETECTIONS] = float(detections)
+    # power: time, resources, levels, refilling
+    status, p = _stamped(buf, p, _FIELDS[5])
+    if status != READ:
+        return status
+    count, p = _array(buf, p)
+    if count < 0:
+        return count
+    for _resource in range(count):
+        status, start, p = _string(buf, p)
+        if status != READ:
+            return status
+    if count != _RESOURCES:
+        return INVALID
+    count, p = _array(buf, p)
+    if count < 0:
+        return count
+    if count != _RESOURCES:
+        return INVALID
+    for k in range(count):
+        status, x, p = _number(buf, p)
+        if status != READ:
+            return status
+        if x < 0.0 or x > 1.0:
+            return INVALID
+        out[LEVELS + k] = x
+    count, p = _array(buf, p)
+    if count < 0:
+        return count
+    if count != _RESOURCES:
+        return INVALID
+    for k in range(count):
+        status, out[REFILLING + k], p = _boolean(buf, p)
+        if status != READ:
+            return status
+    # task: time, in_area, working, points
+    status, p = _stamped(buf, p, _FIELDS[6])
+    if status != READ:
+        return status
+    status, out[IN_AREA], p = _boolean(buf, p)
+    if status != READ:
+        return status
+    status, out[WORKING], p = _boolean(buf, p)
+    if status != READ:
+        return status
+    status, out[POINTS], p = _number(buf, p)
+    if status != READ:
+        return status
+    status, out[LIFETIME], p = _number(buf, p)
+    if status != READ:
+        return status
+    status, deaths, p = _integer(buf, p)
+    if status != READ:
+        return status
+    out[DEATHS] = float(deaths)
+    return READ if p == len(buf) else INVALID

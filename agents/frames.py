@@ -1,0 +1,114 @@
+"""What an agent reads of a sense frame: :class:`FrameView`, from the frame's bytes.
+
+An agent answers a frame every tick, and building the :class:`~swarm.messages.SenseFrame`
+objects cost most of its tick. A view holds the numbers the agent reads as attributes,
+and the sonar ranges and detections in one float64 array that the compiled behaviours
+read as it is (the layout of :mod:`agents.frame_kernels`). :func:`read_frame` fills it
+from the bytes in one compiled pass; a frame that the pass does not read (another
+encoder's forms) or that is invalid goes through :func:`swarm.messages.decode`, which
+gives the same view or the precise :class:`~swarm.messages.MessageError`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agents import frame_kernels as fk
+from swarm.config import RESOURCE_TYPES
+from swarm.messages import SCHEMA_VERSION, SenseFrame, decode
+
+if len(RESOURCE_TYPES) != 2:  # the kernels' layout has two levels and two flags
+    raise ImportError("agents.frames reads frames of exactly two resource types")
+
+
+class FrameView:
+    """One robot's sense frame, as the agent reads it."""
+
+    __slots__ = (
+        "tick",
+        "time",
+        "x",
+        "y",
+        "levels",
+        "refilling",
+        "in_area",
+        "working",
+        "points",
+        "lifetime",
+        "deaths",
+        "sonar_count",
+        "detection_count",
+        "data",
+    )
+
+    def __init__(self, data: np.ndarray, tick: int | None = None, deaths: int | None = None):
+        """``data``: the kernels' layout; ``tick`` and ``deaths`` where they are integers
+        too large for it (a frame that came the slow way)."""
+        (t, time, x, y, _, _, _, r, b, fill_r, fill_b, in_area, working) = data[:13].tolist()
+        points, lifetime, dead, sonars, detections = data[13 : fk.HEAD].tolist()
+        self.tick = int(t) if tick is None else tick
+        self.time = time
+        self.x = x
+        self.y = y
+        self.levels = (r, b)
+        self.refilling = (fill_r != 0.0, fill_b != 0.0)
+        self.in_area = in_area != 0.0
+        self.working = working != 0.0
+        self.points = points
+        self.lifetime = lifetime
+        self.deaths = int(dead) if deaths is None else deaths
+        self.sonar_count = int(sonars)
+        self.detection_count = int(detections)
+        self.data = data
+
+    @property
+    def ranges(self) -> np.ndarray:
+        return self.data[fk.HEAD : fk.HEAD + self.sonar_count]
+
+    @property
+    def detections(self) -> np.ndarray:
+        """(count, 3): each detection's kind code, range and bearing."""
+        start = fk.HEAD + self.sonar_count
+        end = start + fk.DETECTION_WIDTH * self.detection_count
+        return self.data[start:end].reshape(-1, fk.DETECTION_WIDTH)
+
+
+def view_of(frame: SenseFrame) -> FrameView:
+    """The view of a decoded frame."""
+    ranges = frame.sonar.ranges
+    detections = frame.fiducials.detections
+    data = np.empty(fk.HEAD + len(ranges) + fk.DETECTION_WIDTH * len(detections))
+    odom, power, task = frame.odom, frame.power, frame.task
+    data[: fk.HEAD] = (
+        float(frame.tick) if abs(frame.tick) < 2**53 else 0.0,
+        frame.time,
+        odom.x,
+        odom.y,
+        odom.yaw,
+        odom.v,
+        odom.w,
+        *power.levels,
+        *power.refilling,
+        task.in_area,
+        task.working,
+        task.points,
+        frame.lifetime,
+        float(frame.deaths) if abs(frame.deaths) < 2**53 else 0.0,
+        len(ranges),
+        len(detections),
+    )
+    data[fk.HEAD : fk.HEAD + len(ranges)] = ranges
+    rows = data[fk.HEAD + len(ranges) :].reshape(-1, fk.DETECTION_WIDTH)
+    for row, d in zip(rows, detections):
+        row[:] = (fk.kind_code(d.kind), d.range, d.bearing)
+    return FrameView(data, frame.tick, frame.deaths)
+
+
+def read_frame(payload: bytes) -> FrameView:
+    """The view of an encoded sense frame; MessageError if it is not a valid one."""
+    if type(payload) is not bytes:
+        payload = bytes(payload)
+    data = np.empty(fk.output_size(len(payload)))
+    if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
+        return FrameView(data)
+    return view_of(decode(SenseFrame, payload))  # the precise error, or another encoder's
