@@ -285,7 +285,7 @@ def run(
         typer.Option(
             min=1,
             help="Agents hosted by each agent process (default: one process per agent up "
-            "to 10 robots, else one host per core).",
+            "to 10 robots, else one host per core; in process, one host for all).",
         ),
     ] = None,
     pin_cores: Annotated[
@@ -310,7 +310,7 @@ def run(
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     if not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
-    from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun, default_agents_per_process
+    from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun, default_hosting
 
     if transport not in TRANSPORTS:
         fail(f"unknown transport {transport!r}: {' or '.join(TRANSPORTS)}")
@@ -332,7 +332,7 @@ def run(
         plots=plots,
         record=record_to,
         transport=transport,
-        agents_per_process=agents_per_process or default_agents_per_process(len(cfg.world.names())),
+        agents_per_process=agents_per_process or default_hosting(len(cfg.world.names()), transport),
         pin_cores=pin_cores,
         # Only in process: making the parts imports the simulator (and numba).
         inproc=(
@@ -375,7 +375,9 @@ def inproc_parts(
         return driver
 
     def host(robots: tuple[str, ...]) -> AgentHost:
-        return AgentHost(cfg, AgentOptions(robots, mode, seed, world_id), scheduler)
+        # No batched samples: they save Zenoh samples, and cost an in-memory bus time.
+        options = AgentOptions(robots, mode, seed, world_id, batch=False)
+        return AgentHost(cfg, options, scheduler)
 
     return InprocParts(sim, host)
 

@@ -92,6 +92,12 @@ def default_agents_per_process(robots: int, cores: int | None = None) -> int:
     return math.ceil(robots / hosts)
 
 
+def default_hosting(robots: int, transport: str) -> int:
+    """The agents of each host: in process all of them in one (a host there is not a
+    process, and each costs the tick its own pass), else default_agents_per_process."""
+    return robots if transport == "inproc" else default_agents_per_process(robots)
+
+
 @dataclass
 class RunOptions:
     robots: int = 3

@@ -1,7 +1,7 @@
-"""One seeded lockstep run, three layouts, the same results: one process per agent over
+"""One seeded lockstep run, five layouts, the same results: one process per agent over
 Zenoh, three agents hosted in one process over Zenoh (batched samples), and everything
-in one process on the in-memory bus. So experiment results computed in process are the
-distributed system's results."""
+in one process on the in-memory bus, in one host or several. So experiment results
+computed in process are the distributed system's results."""
 
 from __future__ import annotations
 
@@ -15,7 +15,8 @@ from tests.test_integration_run import numbers, swarm_run
 LAYOUTS = {
     "zenoh, one agent per process": ("--transport", "zenoh"),
     "zenoh, three agents hosted": ("--transport", "zenoh", "--agents-per-process", "3"),
-    "inproc, one host thread per agent": ("--transport", "inproc"),
+    "inproc, one host for all agents (the default)": ("--transport", "inproc"),
+    "inproc, one host per agent": ("--transport", "inproc", "--agents-per-process", "1"),
     "inproc, two agents hosted": ("--transport", "inproc", "--agents-per-process", "2"),
 }
 
@@ -58,7 +59,7 @@ def test_the_summary_says_which_layout_ran(runs):
         (s["transport"], s["agents_per_process"])
         for s in (json.loads((out / "summary.json").read_text()) for out in runs.values())
     }
-    assert seen == {("zenoh", 1), ("zenoh", 3), ("inproc", 1), ("inproc", 2)}
+    assert seen == {("zenoh", 1), ("zenoh", 3), ("inproc", 3), ("inproc", 1), ("inproc", 2)}
 
 
 def test_hosted_agents_run_in_one_process_and_log_it(runs):
