@@ -36,7 +36,8 @@ from swarm.messages import (
 )
 
 MODES = ("random", "rl", "hybrid")
-_REFUELS = {"refuel_R": 0, "refuel_B": 1}  # the resource that each refuel fills
+if ACTIONS != ("refuel_R", "refuel_B", "work"):  # the kernels' codes: a refuel's is its resource
+    raise ImportError(f"agents.core knows the actions refuel_R, refuel_B, work, not {ACTIONS}")
 
 
 class ThresholdExchange(Protocol):
@@ -81,7 +82,7 @@ class FixedThresholds:
         return None
 
 
-@dataclass
+@dataclass(slots=True)
 class AgentOutput:
     velocity: VelocityCommand
     task: TaskCommand | None  # only when the actuator changes
@@ -149,6 +150,9 @@ class AgentCore:
         self._sonar_sin = np.array(sonars.sin, dtype=np.float64)
         self._gains = steer_gains(cfg.behavior)
         self.exchange = exchange or FixedThresholds()
+        self.exchanging = not isinstance(self.exchange, FixedThresholds)  # else no calls
+        self._full = cfg.learning.full_level
+        self._timeout = cfg.learning.action_timeout_s - 1e-9
         self.ticks_per_second = ticks_per_second
         self.thresholds = initial_thresholds(cfg, seed, robot)
         self.learner = QLearner(cfg.learning, agent_rng(seed, robot, "actions"))
@@ -187,11 +191,11 @@ class AgentCore:
         timed out (METHOD.md's reading of "the action has finished")."""
         if state != self.action_state:
             return True
-        if frame.time - self.action_start >= self.cfg.learning.action_timeout_s - 1e-9:
+        if frame.time - self.action_start >= self._timeout:
             return True
-        name = ACTIONS[self.action] if self.action is not None else ""
-        if name in _REFUELS:
-            return frame.levels[_REFUELS[name]] >= self.cfg.learning.full_level
+        action = self.action
+        if action is not None and action != WORK:  # a refuel: of resource ``action``
+            return frame.levels[action] >= self._full
         return False
 
     def _track_step(self, frame: FrameView) -> None:
@@ -202,15 +206,16 @@ class AgentCore:
         level that never ran low earns nothing, or an agent could farm c_t by stepping on
         and off a station.
         """
-        levels = frame.levels
         below = False
-        full = self.cfg.learning.full_level
-        for k, (x, t) in enumerate(zip(levels, self.thresholds)):
-            if x < t:
+        full = self._full
+        turnaround = self.needs_turnaround
+        for k in (0, 1):
+            x = frame.levels[k]
+            if x < self.thresholds[k]:
                 below = True
-                self.needs_turnaround[k] = True
-            elif x >= full and self.needs_turnaround[k] and frame.refilling[k]:
-                self.needs_turnaround[k] = False
+                turnaround[k] = True
+            elif x >= full and turnaround[k] and frame.refilling[k]:
+                turnaround[k] = False
                 self.counter.refuel_completed = True
         self.counter.add_step(frame.working, below)
 
@@ -227,9 +232,9 @@ class AgentCore:
             self.needs_turnaround = [False, False]
             self.expert.value = 0.0  # a newcomer again: e counts since the last restart
             self.exchange.on_death(self, frame)
-        self.exchange.on_frame(self, frame)
-        full = self.cfg.learning.full_level
-        state = state_index(frame.levels, self.thresholds, full)
+        if self.exchanging:
+            self.exchange.on_frame(self, frame)
+        state = state_index(frame.levels, self.thresholds, self._full)
         decision = False
         if self.action is None:
             self.action = self._choose(state)
@@ -246,17 +251,17 @@ class AgentCore:
                 self._start(frame, state)
                 decision = True
         self.last_frame = frame
-        if frame.tick % self.ticks_per_second == 0:
+        tick = frame.tick
+        second = tick % self.ticks_per_second == 0
+        if second:
             self.expert.update(frame.lifetime, frame.points)
         v, w, actuator = self._behave(frame)
         task = None
         if actuator != self.actuator:
             self.actuator = actuator
-            task = TaskCommand(frame.tick, actuator)
-        telemetry = None
-        if decision or frame.tick % self.ticks_per_second == 0:
-            telemetry = self.telemetry(frame, decision)
-        return AgentOutput(VelocityCommand(frame.tick, v, w), task, telemetry)
+            task = TaskCommand(tick, actuator)
+        telemetry = self.telemetry(frame, decision) if decision or second else None
+        return AgentOutput(VelocityCommand(tick, v, w), task, telemetry)
 
     def _start(self, frame: FrameView, state: int) -> None:
         self.action_state = state

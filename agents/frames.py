@@ -44,8 +44,10 @@ class FrameView:
     def __init__(self, data: np.ndarray, tick: int | None = None, deaths: int | None = None):
         """``data``: the kernels' layout; ``tick`` and ``deaths`` where they are integers
         too large for it (a frame that came the slow way)."""
-        (t, time, x, y, _, _, _, r, b, fill_r, fill_b, in_area, working) = data[:13].tolist()
-        points, lifetime, dead, sonars, detections = data[13 : fk.HEAD].tolist()
+        (t, time, x, y, _, _, _, r, b, fill_r, fill_b, in_area, working, points, lifetime, dead) = (
+            data[: fk.SONARS].tolist()
+        )
+        sonars, detections = data[fk.SONARS : fk.HEAD].tolist()
         self.tick = int(t) if tick is None else tick
         self.time = time
         self.x = x

@@ -427,7 +427,8 @@ class AgentHost(StopOnSignal):
             core, frame = agent.core, agent.pending
             assert core is not None and frame is not None
             answers.append((agent, frame, core.on_view(frame)))
-            core.exchange.share(core, frame)
+            if core.exchanging:
+                core.exchange.share(core, frame)
         return answers
 
     def finish_tick(self, answers: list[tuple[_Agent, FrameView, AgentOutput]]) -> None:
@@ -435,7 +436,8 @@ class AgentHost(StopOnSignal):
         and the checkpoints, which the host sends while the simulator steps."""
         for agent, frame, _ in answers:
             assert agent.core is not None
-            agent.core.exchange.ask(agent.core, frame)
+            if agent.core.exchanging:
+                agent.core.exchange.ask(agent.core, frame)
         for agent, _, out in answers:
             agent.pending = None
             if agent.cmd_vel is not None and agent.cmd_task is not None:

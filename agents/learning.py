@@ -25,8 +25,9 @@ def discretise(level: float, threshold: float, full_level: float) -> int:
 
 def state_index(levels: Sequence[float], thresholds: Sequence[float], full_level: float) -> int:
     """The robot's state (s_R, s_B) as one index s_R * 3 + s_B in 0..8."""
-    s_r = discretise(levels[0], thresholds[0], full_level)
-    s_b = discretise(levels[1], thresholds[1], full_level)
+    r, b = levels[0], levels[1]  # discretise(), inline: every agent calls this every tick
+    s_r = 2 if r >= full_level else (0 if r < thresholds[0] else 1)
+    s_b = 2 if b >= full_level else (0 if b < thresholds[1] else 1)
     return s_r * N_LEVEL_STATES + s_b
 
 

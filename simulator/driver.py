@@ -112,6 +112,10 @@ class SimDriver(StopOnSignal):
         self.live_observers: set[str] = set()
         self.stop_requested = False
         self.ticks_per_second = round(1.0 / cfg.world.dt)
+        # Each robot's velocity command key: the sample of every robot at every tick.
+        self._velocity_keys = {
+            self.keys.robot(name).cmd_vel: (name, i) for i, name in enumerate(self.engine.names)
+        }
 
     def _make_engine(self) -> Engine:
         """A new world, or the one saved in the checkpoint (CheckpointError if it is bad:
@@ -294,16 +298,21 @@ class SimDriver(StopOnSignal):
         return tuple(self.engine.names[i] for i in rows)
 
     def _on_command(self, item: Inbound) -> str | None:
+        robot = self._velocity_keys.get(item.key)
+        if robot is not None:
+            try:
+                cmd = decode(VelocityCommand, item.payload)
+            except MessageError as exc:
+                self.drops.drop("invalid", item.key, str(exc))
+                return None
+            self.engine.command(robot[1], cmd.v, cmd.w)
+            return robot[0] if cmd.tick == self.engine.tick else None
         name = self.keys.robot_of(item.key)
         index = self.engine.index.get(name) if name is not None else None
         if index is None:
             self.drops.drop("unknown robot", item.key, "no such robot in this world")
             return None
         try:
-            if item.key.endswith("/cmd/vel"):
-                cmd = decode(VelocityCommand, item.payload)
-                self.engine.command(index, cmd.v, cmd.w)
-                return name if cmd.tick == self.engine.tick else None
             if item.key.endswith("/cmd/task"):
                 self.engine.set_actuator(index, decode(TaskCommand, item.payload).on)
                 return None

@@ -340,7 +340,10 @@ class Engine:
 
     def command(self, index: int, v: float, w: float) -> None:
         """A velocity command, taken at the current simulated time."""
-        self.target[index] = clip_command(self.model, v, w)
+        v, w = clip_command(self.model, v, w)
+        target = self.target
+        target[index, 0] = v  # two scalar stores: a third of a row's store, per command
+        target[index, 1] = w
         self.last_command[index] = self.time
 
     def commands(self, indices: np.ndarray, v: np.ndarray, w: np.ndarray) -> None:
