@@ -515,6 +515,11 @@ def decode_any(data: bytes) -> Message:
     return decode(cls, data)
 
 
+def _within_unit(values: tuple[float, ...]) -> bool:
+    """All in [0, 1] (the parsers let no NaN through): min and max, not a generator."""
+    return not values or (min(values) >= 0.0 and max(values) <= 1.0)
+
+
 def _require(ok: bool, text: str) -> None:
     if not ok:
         raise MessageError(text)
@@ -658,7 +663,7 @@ class RobotStatus(Message):
 
     def check(self) -> None:
         _require(len(self.levels) == len(RESOURCE_TYPES), "robot_status: wrong number of levels")
-        _require(all(0.0 <= x <= 1.0 for x in self.levels), "robot_status: level outside [0, 1]")
+        _require(_within_unit(self.levels), "robot_status: level outside [0, 1]")
 
 
 @message
@@ -806,9 +811,7 @@ class Telemetry(Message):
     def check(self) -> None:
         _require(0 <= self.state < 9, "telemetry: state outside 0..8")
         _require(len(self.thresholds) == len(RESOURCE_TYPES), "telemetry: wrong thresholds")
-        _require(
-            all(0.0 <= t <= 1.0 for t in self.thresholds), "telemetry: threshold outside [0, 1]"
-        )
+        _require(_within_unit(self.thresholds), "telemetry: threshold outside [0, 1]")
         _require(len(self.q) == 27, "telemetry: the Q-table has 9 x 3 values")
         _require(self.updates >= 0, "telemetry: negative update count")
 
@@ -818,7 +821,7 @@ MAX_EXPERT = 1e7  # an expert state beyond this (115 days of life) is absurd: dr
 
 def _check_offer(kind: str, thresholds: tuple[float, ...], expert: float) -> None:
     _require(len(thresholds) == len(RESOURCE_TYPES), f"{kind}: wrong number of thresholds")
-    _require(all(0.0 <= t <= 1.0 for t in thresholds), f"{kind}: threshold outside [0, 1]")
+    _require(_within_unit(thresholds), f"{kind}: threshold outside [0, 1]")
     _require(0.0 <= expert <= MAX_EXPERT, f"{kind}: expert state outside [0, {MAX_EXPERT:g}]")
 
 
