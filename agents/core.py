@@ -20,7 +20,7 @@ from agents.behavior_kernels import WORK, behave
 from agents.behaviors import Sonars, steer_gains
 from agents.frames import FrameView, read_frame, view_of
 from agents.knowledge import ExpertState
-from agents.learning import ACTIONS, QLearner, RewardCounter, state_index
+from agents.learning import ACTIONS, MODES, QLearner, RewardCounter, state_index
 from swarm.config import RESOURCE_TYPES, BehaviorConfig, SwarmConfig
 from swarm.messages import (
     Fiducial,
@@ -35,7 +35,6 @@ from swarm.messages import (
     VelocityCommand,
 )
 
-MODES = ("random", "rl", "hybrid")
 if ACTIONS != ("refuel_R", "refuel_B", "work"):  # the kernels' codes: a refuel's is its resource
     raise ImportError(f"agents.core knows the actions refuel_R, refuel_B, work, not {ACTIONS}")
 

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from swarm.config import LearningConfig
 
+MODES = ("random", "rl", "hybrid")  # here, not in agents.core: the CLI checks a mode without numba
 ACTIONS: tuple[str, ...] = ("refuel_R", "refuel_B", "work")
 N_LEVEL_STATES = 3
 N_STATES = N_LEVEL_STATES * N_LEVEL_STATES

@@ -221,8 +221,8 @@ def agent(
     setup_logging(log_level, f"agent-{robot[0]}" if len(robot) == 1 else f"agents-{robot[0]}")
     cfg = get_config(world, robots)
     world_id_ok(world_id)
-    from agents.core import MODES
     from agents.host import AgentOptions, run_agents
+    from agents.learning import MODES
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
@@ -304,7 +304,7 @@ def run(
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
     world_id_ok(world_id)
-    from agents.core import MODES
+    from agents.learning import MODES
 
     if mode not in MODES:
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")

@@ -279,3 +279,25 @@ def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path):
 )
 def test_cores_placement(hosts, cores, sim, agents):
     assert placement(hosts, cores) == (sim, agents)
+
+
+def test_the_monitor_of_a_zenoh_run_does_not_load_numba(tmp_path):
+    """The compiled kernels are the simulator's and the agents': numba and LLVM cost a
+    process about 100 MiB, which the monitor of ``swarm run`` over Zenoh does not need."""
+    out = tmp_path / "run"
+    script = (
+        "import sys\n"
+        "from swarm.cli import main\n"
+        f"sys.argv = ['swarm', 'run', '--duration', '5', '--no-plots', '--no-progress',"
+        f" '--out', {str(out)!r}]\n"
+        "try:\n"
+        "    main()\n"
+        "finally:\n"
+        "    print('numba loaded:', 'numba' in sys.modules)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=RUN_TIMEOUT_S
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "summary.json").read_text())["completed"]
+    assert done.stdout.strip().splitlines()[-1] == "numba loaded: False"
