@@ -98,6 +98,18 @@ def test_state_index_is_row_major():
     assert seen == set(range(N_STATES))
 
 
+def test_state_index_is_each_levels_discretisation():
+    """state_index inlines discretise (every agent calls it every tick): the same at and
+    around every edge, a threshold above full_level included."""
+    edges = (0.0, 0.3, 0.5, 0.95, 0.97, 1.0)
+    values = sorted({x + d for x in edges for d in (-1e-12, 0.0, 1e-12)})
+    for th in ((0.3, 0.5), (0.97, 0.3), (0.95, 0.95)):
+        for r in values:
+            for b in values:
+                expected = discretise(r, th[0], 0.95) * 3 + discretise(b, th[1], 0.95)
+                assert state_index((r, b), th, 0.95) == expected
+
+
 # ---- rewards and epsilon -----------------------------------------------------------------------
 
 
