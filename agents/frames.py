@@ -106,11 +106,18 @@ def view_of(frame: SenseFrame) -> FrameView:
     return FrameView(data, frame.tick, frame.deaths)
 
 
+FAST_MAX_BYTES = 1 << 16  # a frame of the paper's world is about 400 bytes
+
+
 def read_frame(payload: bytes) -> FrameView:
-    """The view of an encoded sense frame; MessageError if it is not a valid one."""
+    """The view of an encoded sense frame; MessageError if it is not a valid one.
+
+    Payloads beyond FAST_MAX_BYTES go the slow way: the fast path's array is eight bytes
+    per payload byte, which a flood of huge samples must not be able to claim."""
     if type(payload) is not bytes:
         payload = bytes(payload)
-    data = np.empty(fk.output_size(len(payload)))
-    if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
-        return FrameView(data)
+    if len(payload) <= FAST_MAX_BYTES:
+        data = np.empty(fk.output_size(len(payload)))
+        if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
+            return FrameView(data)
     return view_of(decode(SenseFrame, payload))  # the precise error, or another encoder's

@@ -139,6 +139,24 @@ def test_invalid_frames_raise_decodes_error(changes, error):
         read_frame(payload)
 
 
+def test_a_huge_frame_goes_the_slow_way(monkeypatch):
+    """Beyond FAST_MAX_BYTES no array of eight bytes per payload byte is made: a valid
+    large frame is decoded, and a huge garbage sample is decode's error."""
+    from agents import frames
+
+    calls = []
+    monkeypatch.setattr(frames.fk, "read_sense_frame", lambda *a: calls.append(a) or fk.READ)
+    robots = tuple(Fiducial("robot", -1, 1.0, 0.0) for _ in range(2000))
+    many = frame(sonar=SonarScan(1.2, (1.0,) * 4000), fiducials=Fiducials(1.2, robots))
+    assert len(many.encode()) > frames.FAST_MAX_BYTES
+    assert same(read_frame(many.encode()), view_of(many))
+    with pytest.raises(MessageError):
+        read_frame(b"\x00" * (10 * frames.FAST_MAX_BYTES))
+    assert calls == []
+    read_frame(frame().encode())
+    assert len(calls) == 1
+
+
 def test_truncated_and_padded_frames_are_errors():
     payload = frame().encode()
     for cut in range(len(payload)):
