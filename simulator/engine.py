@@ -18,7 +18,7 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from simulator import frames, kernels, step_kernels
+from simulator import chipmunk, frames, kernels, step_kernels
 from simulator.resources import ResourceModel, ResourceStep
 from simulator.robot import clip_command
 from simulator.sensors import (
@@ -160,6 +160,8 @@ class Engine:
         state = dict(self.__dict__)
         state.pop("_batch")  # native buffers, made again on restore
         state.pop("_batch_out")
+        state.pop("_native")  # addresses in this process, found again on restore
+        state.pop("_joint_handles")
         state.pop("_frame_layout")
         state.pop("_sensing")
         state["_observation"] = None
@@ -268,6 +270,18 @@ class Engine:
         # reads this array's memory (bound once here, never resized).
         self._velocities = np.zeros((len(row), 3))
         self._batch_out.set_float_buf(self._velocities)
+        # The same passes, made by the compiled step itself (simulator.chipmunk).
+        self._native = chipmunk.native_space(
+            self.space,
+            len(row),
+            [(_ANGLE_AND_VELOCITIES, 4), (_POSE, 3)],
+            (_VELOCITIES, self._velocities),
+        )
+        self._traction_forces = np.array(self._traction)  # (sliding, static), for the kernel
+        self._joint_handles = np.array(
+            [[chipmunk.address_of(j._constraint) for j in pair] for pair in self.joints],
+            dtype=np.int64,
+        ).reshape(-1, 2)
 
     def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
         """A random free pose: clear of walls, stations, the task area and other robots."""
@@ -361,6 +375,53 @@ class Engine:
 
     def step(self) -> list[tuple[int, RobotEvent]]:
         """Advance one step; return the death and restart events it caused."""
+        if self._native is not None:
+            self._step_bodies_natively()
+        else:
+            self._step_bodies()
+        step = self.resources.step(self.pos, self.actuator, self.cfg.dt)
+        self.last_step = step
+        for life, working in zip(self.lives, step.working.tolist()):
+            life.life_steps += 1
+            if working:
+                life.work_steps += 1
+                life.total_work_steps += 1
+        self.tick += 1
+        events: list[tuple[int, RobotEvent]] = []
+        for i in step.dead.tolist():
+            events.extend(self._die_and_restart(i))
+        self._observation = None
+        return events
+
+    def _step_bodies_natively(self) -> None:
+        """:meth:`_step_bodies` in one compiled call, with the same numbers."""
+        native, m, dt = self._native, self.model, self.cfg.dt
+        assert native is not None
+        whole = step_kernels.step_bodies(
+            native.functions,
+            native.space,
+            native.tables,
+            native.rows,
+            native.headers,
+            (self._body_rows, self._control_rows),
+            self._joint_handles,
+            self._traction_forces,
+            self.model.width / 2,
+            (self.motor, self.target, self.last_command, self.holding),
+            self.time,
+            m.watchdog_s + 1e-9,
+            m.accel_v * dt,
+            m.accel_w * dt,
+            SUBSTEPS,
+            dt / SUBSTEPS,
+            self.yaw,
+            self.pos,
+        )
+        if not whole:
+            raise RuntimeError("a batch pass over the space did not give one row per body")
+
+    def _step_bodies(self) -> None:
+        """The motors, the traction and the substeps of the bodies, through pymunk's API."""
         dt = self.cfg.dt
         m = self.model
         # The motors, then the first substep's control velocities, in one call.
@@ -387,19 +448,6 @@ class Engine:
             self._drive_controls()
             self.space.step(sub)
         self._read_poses()
-        step = self.resources.step(self.pos, self.actuator, dt)
-        self.last_step = step
-        for life, working in zip(self.lives, step.working.tolist()):
-            life.life_steps += 1
-            if working:
-                life.work_steps += 1
-                life.total_work_steps += 1
-        self.tick += 1
-        events: list[tuple[int, RobotEvent]] = []
-        for i in step.dead.tolist():
-            events.extend(self._die_and_restart(i))
-        self._observation = None
-        return events
 
     def _set_traction(self, i: int, hold: bool) -> None:
         """Static friction for a robot that stands still, sliding friction otherwise."""

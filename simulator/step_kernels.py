@@ -10,9 +10,11 @@ of the dozens of small operations of a step; these loops make one call each.
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
+from simulator import chipmunk
 from swarm.jit import compiled
 
 
@@ -110,6 +112,77 @@ def motors_and_controls(
     changed = motors(motor, target, last_command, now, stale_after, limit_v, limit_w, holding)
     control_velocities(state, body_rows, control_rows, motor, out)
     return changed
+
+
+@partial(compiled, depends_on=(chipmunk,))
+def _read(functions: np.ndarray, space: int, table: int, header: np.ndarray, size: int) -> bool:
+    """One read pass of chipmunk's batch iterator into ``table``'s array: True if it
+    holds ``size`` elements, in the room it had (capacity ``header[1]`` unchanged)."""
+    capacity = header[1]
+    header[0] = 0
+    chipmunk.each_body(
+        functions[chipmunk.EACH_BODY], space, functions[chipmunk.GET_ITERATOR], table
+    )
+    return header[0] == size and header[1] == capacity
+
+
+@partial(compiled, depends_on=(chipmunk,))
+def step_bodies(
+    functions: np.ndarray,
+    space: int,
+    tables: np.ndarray,
+    rows: tuple[np.ndarray, np.ndarray, np.ndarray],
+    headers: tuple[np.ndarray, np.ndarray, np.ndarray],
+    robot_rows: tuple[np.ndarray, np.ndarray],
+    joints: np.ndarray,
+    traction: np.ndarray,
+    half_width: float,
+    wheels: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    now: float,
+    stale_after: float,
+    limit_v: float,
+    limit_w: float,
+    substeps: int,
+    substep: float,
+    yaw: np.ndarray,
+    pos: np.ndarray,
+) -> bool:
+    """The physics of one step in one call, through chipmunk's own functions
+    (:mod:`simulator.chipmunk`), as :meth:`simulator.engine.Engine._step_bodies` does it
+    through pymunk: :func:`motors_and_controls` on the bodies' (angle, velocities) rows,
+    the traction of the robots whose hold changed (``joints`` (N, 2) their pivot and
+    gear, ``traction`` the (sliding, static) force), then ``substeps`` steps of
+    ``substep`` s, the control velocities set before each; then the poses into ``yaw``
+    and ``pos``.
+
+    ``tables``, ``rows`` and ``headers`` are :class:`simulator.chipmunk.NativeSpace`'s,
+    for the passes (angle, vx, vy, w), (angle, x, y) and the (vx, vy, w) to set;
+    ``robot_rows`` the bodies' and the control bodies' rows; ``wheels`` (motor, target,
+    last_command, holding). False, and the step unfinished, if a read pass did not give
+    one row per body.
+    """
+    state, poses, velocities = rows
+    body_rows, control_rows = robot_rows
+    motor, target, last_command, holding = wheels
+    each, set_max_force = functions[chipmunk.EACH_BODY], functions[chipmunk.SET_MAX_FORCE]
+    if not _read(functions, space, tables[0], headers[0], state.size):
+        return False
+    changed = motors(motor, target, last_command, now, stale_after, limit_v, limit_w, holding)
+    for i in changed:
+        force = traction[1] if holding[i] else traction[0]
+        chipmunk.with_double(set_max_force, joints[i, 0], force)
+        chipmunk.with_double(set_max_force, joints[i, 1], force * half_width)
+    for k in range(substeps):
+        if k > 0 and not _read(functions, space, tables[0], headers[0], state.size):
+            return False
+        control_velocities(state, body_rows, control_rows, motor, velocities)
+        headers[2][0] = 0
+        chipmunk.each_body(each, space, functions[chipmunk.SET_ITERATOR], tables[2])
+        chipmunk.with_double(functions[chipmunk.SPACE_STEP], space, substep)
+    if not _read(functions, space, tables[1], headers[1], poses.size):
+        return False
+    take_poses(poses, body_rows, yaw, pos)
+    return True
 
 
 @compiled
@@ -210,6 +283,7 @@ def warm_up() -> None:
         0.2,
         np.zeros(1, dtype=np.bool_),
     )
+    _warm_step_bodies()
     within(np.zeros((1, 2)), np.zeros(2), 1.0)
     in_view(np.zeros((1, 2)), np.zeros((1, 2)), 1.0, 1.0)  # markers (N, M)
     resources(
@@ -225,3 +299,40 @@ def warm_up() -> None:
         0.1,
     )
     _warm = True
+
+
+def _warm_step_bodies() -> None:
+    """:func:`step_bodies` on an empty space, with the argument types the engine gives."""
+    import pymunk
+    import pymunk.batch
+
+    fields = pymunk.batch.BodyFields
+    native = chipmunk.native_space(
+        pymunk.Space(),
+        0,
+        [(fields.ANGLE | fields.VELOCITY | fields.ANGULAR_VELOCITY, 4), (fields.ANGLE, 3)],
+        (fields.VELOCITY | fields.ANGULAR_VELOCITY, np.zeros((0, 3))),
+    )
+    if native is None:
+        return  # the engine steps through pymunk's API
+    none = np.zeros(0, dtype=np.intp)
+    step_bodies(
+        native.functions,
+        native.space,
+        native.tables,
+        native.rows,
+        native.headers,
+        (none, none),
+        np.zeros((0, 2), dtype=np.int64),
+        np.ones(2),
+        0.5,
+        (np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0, dtype=np.bool_)),
+        0.0,
+        2.0,
+        0.1,
+        0.2,
+        2,
+        0.05,
+        np.zeros(0),
+        np.zeros((0, 2)),
+    )
