@@ -116,6 +116,7 @@ class AgentHost(StopOnSignal):
         self.local = LocalPeers()
         self.stop_requested = False
         self.agents: dict[str, _Agent] = {}
+        self._by_sense_key: dict[str, _Agent] = {}  # each frame's agent in one lookup
         self.skipped_frames = 0
         self.sim_gone = False
         self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
@@ -154,6 +155,7 @@ class AgentHost(StopOnSignal):
         for name in self.options.robots:
             agent = _Agent(bus, k.robot(name), self.batch)
             self.agents[name] = agent
+            self._by_sense_key[agent.keys.sense] = agent
             declared += agent.publishers()
             if not self.batch:
                 declared.append(bus.subscribe(agent.keys.sense, self.inbox, "sense"))
@@ -324,7 +326,7 @@ class AgentHost(StopOnSignal):
             if self.ended:
                 return
             if item.tag == "sense":
-                self._take_frame(item.key, item.payload)
+                self._take_frame(self._by_sense_key.get(item.key), item.key, item.payload)
             elif item.tag == "batch":
                 self._take_batch(item)
             elif item.tag == "world" and self._world_ended(item.payload):
@@ -366,10 +368,10 @@ class AgentHost(StopOnSignal):
             log.info("a simulator is back; %s carries on", self.host_name)
             self.sim_gone = False
 
-    def _take_frame(self, key: str, payload: bytes) -> None:
-        """Keep the newest frame of a robot: when a host falls behind the real-time clock,
-        older frames are history. In lockstep there is never more than one."""
-        agent = self.agents.get(self.keys.robot_of(key) or "")
+    def _take_frame(self, agent: _Agent | None, key: str, payload: bytes) -> None:
+        """Keep the newest frame of ``agent``'s robot: when a host falls behind the
+        real-time clock, older frames are history. In lockstep there is never more than
+        one."""
         if agent is None or agent.core is None:
             return
         try:
@@ -399,8 +401,9 @@ class AgentHost(StopOnSignal):
             self.drops.drop("invalid", item.key, str(exc))
             return
         for name, frame in zip(batch.robots, batch.frames):
-            if name in self.agents:
-                self._take_frame(self.agents[name].keys.sense, frame)
+            agent = self.agents.get(name)
+            if agent is not None:
+                self._take_frame(agent, agent.keys.sense, frame)
 
     def _answer_again(self, agent: _Agent, tick: int) -> None:
         """The same commands again for a frame answered already: the simulator sends a

@@ -5,6 +5,7 @@ from __future__ import annotations
 import random
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 from swarm.config import LearningConfig
 
@@ -88,4 +89,4 @@ class QLearner:
         self.updates += 1
 
     def flat(self) -> tuple[float, ...]:
-        return tuple(v for row in self.q for v in row)
+        return tuple(chain.from_iterable(self.q))

@@ -439,7 +439,7 @@ class SimDriver(StopOnSignal):
     def _run_lockstep(self) -> None:
         names = self.engine.names
         while not self._done():
-            awaited = {n for n in names if n in self.live_agents}
+            awaited = self.live_agents.intersection(names)
             self._publish_tick()
             waited = 0.0
             while awaited and not self.stop_requested:

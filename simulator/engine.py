@@ -20,7 +20,6 @@ import pymunk.batch
 
 from simulator import chipmunk, frames, kernels, step_kernels
 from simulator.resources import ResourceModel, ResourceStep
-from simulator.robot import clip_command
 from simulator.sensors import (
     box_segments,
     neighbour_pairs,
@@ -146,6 +145,7 @@ class Engine:
         # (tick, sense arrays, their lists or None): the current readings, made once
         self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
         self._frame_layout = self._make_frame_layout()
+        self._frame_buffer = frames.FrameBuffer(n)
         self._sensing = (RAYS_PER_CONE, self._make_sensing())
         load_kernels()
 
@@ -163,6 +163,7 @@ class Engine:
         state.pop("_native")  # addresses in this process, found again on restore
         state.pop("_joint_handles")
         state.pop("_frame_layout")
+        state.pop("_frame_buffer")
         state.pop("_sensing")
         state["_observation"] = None
         return state
@@ -175,6 +176,7 @@ class Engine:
         # checkpoints written before the compiled step kept it as a list
         engine.holding = np.asarray(engine.holding, dtype=bool)
         engine._frame_layout = engine._make_frame_layout()
+        engine._frame_buffer = frames.FrameBuffer(len(engine.names))
         engine._sensing = (RAYS_PER_CONE, engine._make_sensing())
         load_kernels()
         return engine
@@ -354,10 +356,10 @@ class Engine:
 
     def command(self, index: int, v: float, w: float) -> None:
         """A velocity command, taken at the current simulated time."""
-        v, w = clip_command(self.model, v, w)
+        m = self.model  # simulator.robot.clip_command, inline: it runs for every command
         target = self.target
-        target[index, 0] = v  # two scalar stores: a third of a row's store, per command
-        target[index, 1] = w
+        target[index, 0] = min(max(v, -m.max_v), m.max_v)  # two scalar stores: a third of
+        target[index, 1] = min(max(w, -m.max_w), m.max_w)  # a row's store, per command
         self.last_command[index] = self.time
 
     def commands(self, indices: np.ndarray, v: np.ndarray, w: np.ndarray) -> None:
@@ -666,15 +668,10 @@ class Engine:
             self.time,
             self.pos,
             self.yaw,
-            (
-                self.motor,
-                self.resources.levels,
-                self.last_step.refilling,
-                self.actuator,
-                counts[:, 0] * cfg.dt,
-                counts[:, 1] * (cfg.task_area.points_per_s * cfg.dt),
-                np.ascontiguousarray(counts[:, 2]),  # contiguous, as warm_up compiled it
-            ),
+            (self.motor, self.resources.levels, self.last_step.refilling, self.actuator),
+            counts,
+            (cfg.dt, cfg.task_area.points_per_s * cfg.dt),  # Life's lifetime and points
+            self._frame_buffer,
         )
 
     def status(self, i: int) -> RobotStatus:

@@ -156,7 +156,11 @@ def _encode(
     points: np.ndarray,
     deaths: np.ndarray,
     big: bool,
-) -> tuple[np.ndarray, np.ndarray]:
+    buf: np.ndarray,
+    offsets: np.ndarray,
+) -> int:
+    """The frames into ``buf``, robot i's from ``offsets[i]`` to ``offsets[i + 1]``: the
+    length written, or minus the room needed if ``buf`` has less."""
     n, sonars = sonar.shape
     markers = marker_range.shape[1]
     resource_count = levels.shape[1]
@@ -166,8 +170,8 @@ def _encode(
     detection = head_max + 2 * 9 + 1
     fixed = len(header) + len(resources) + 40 * 9 + 9 * sonars + 10 * resource_count + 40
     size = n * fixed + (n * markers + len(seen_i)) * detection
-    buf = np.empty(size, dtype=np.uint8)
-    offsets = np.empty(n + 1, dtype=np.int64)
+    if size > len(buf):
+        return -size
     scratch = np.empty(1, dtype=np.float64)
     p = 0
     row = 0  # next row of the robots seen (sorted by the robot that sees)
@@ -223,7 +227,7 @@ def _encode(
         p = _put_float(buf, p, lifetime[i], scratch, big)
         p = _put_int(buf, p, deaths[i])
     offsets[n] = p
-    return buf[:p], offsets
+    return p
 
 
 @partial(compiled, depends_on=(kernels, step_kernels))
@@ -254,13 +258,24 @@ def _sense_and_encode(
     levels: np.ndarray,
     refilling: np.ndarray,
     actuator: np.ndarray,
-    lifetime: np.ndarray,
-    points: np.ndarray,
-    deaths: np.ndarray,
+    counts: np.ndarray,
+    dt: float,
+    points_per_step: float,
     big: bool,
-) -> tuple[np.ndarray, np.ndarray]:
+    buf: np.ndarray,
+    offsets: np.ndarray,
+) -> int:
     """The sensors (:func:`simulator.kernels.sense`, the task area and the field of view,
-    as :meth:`Engine.sense_arrays` calls them) and :func:`_encode`, in one call."""
+    as :meth:`Engine.sense_arrays` calls them) and :func:`_encode`, in one call. A
+    robot's lifetime and points are its ``counts`` (steps alive, steps worked, deaths)
+    times ``dt`` and ``points_per_step``, as :class:`simulator.engine.Life` says."""
+    n = counts.shape[0]
+    lifetime, points = np.empty(n), np.empty(n)
+    deaths = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        lifetime[i] = counts[i, 0] * dt
+        points[i] = counts[i, 1] * points_per_step
+        deaths[i] = counts[i, 2]
     sonar, rng, bearing, seen_i, seen_r, seen_b, pose = kernels.sense(
         pos,
         yaw,
@@ -303,7 +318,21 @@ def _sense_and_encode(
         points,
         deaths,
         big,
+        buf,
+        offsets,
     )
+
+
+class FrameBuffer:
+    """Where the encoder writes a tick's frames, kept from tick to tick: it grows to the
+    largest tick's frames (robots seeing more robots make longer frames)."""
+
+    def __init__(self, robots: int, size: int = 4096) -> None:
+        self.buf = np.empty(size, dtype=np.uint8)
+        self.offsets = np.empty(robots + 1, dtype=np.int64)
+
+    def grow(self, size: int) -> None:
+        self.buf = np.empty(max(size, 2 * len(self.buf)), dtype=np.uint8)
 
 
 def sense_and_encode_frames(
@@ -314,13 +343,40 @@ def sense_and_encode_frames(
     pos: np.ndarray,
     yaw: np.ndarray,
     readings: tuple[np.ndarray, ...],
+    counts: np.ndarray,
+    scales: tuple[float, float],
+    out: FrameBuffer,
 ) -> list[bytes]:
     """Every robot's encoded frame, its sensors read in the same compiled call: the
     frames of :meth:`Engine.sense_arrays`' readings, with one call instead of four.
     ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
-    ``readings`` are the motor, levels, refilling, actuator, lifetime, points and deaths
-    arrays, all C-contiguous."""
-    buf, offsets = _sense_and_encode(
+    ``readings`` are the motor, levels, refilling and actuator arrays, all C-contiguous;
+    ``counts`` (N, 3) int64 each robot's steps alive, steps worked and deaths, which
+    ``scales`` (dt, points per step) turn into its lifetime and points."""
+    size = _sense_and_encode_into(
+        layout, sensing, tick, time, pos, yaw, readings, counts, scales, out
+    )
+    if size < 0:  # the sensors read again, the same: a pure function of the same state
+        out.grow(-size)
+        size = _sense_and_encode_into(
+            layout, sensing, tick, time, pos, yaw, readings, counts, scales, out
+        )
+    return _split(out.buf, out.offsets, size)
+
+
+def _sense_and_encode_into(
+    layout: FrameLayout,
+    sensing: tuple,
+    tick: int,
+    time: float,
+    pos: np.ndarray,
+    yaw: np.ndarray,
+    readings: tuple[np.ndarray, ...],
+    counts: np.ndarray,
+    scales: tuple[float, float],
+    out: FrameBuffer,
+) -> int:
+    return _sense_and_encode(
         pos,
         yaw,
         *sensing,
@@ -332,13 +388,16 @@ def sense_and_encode_frames(
         tick,
         time,
         *readings,
+        counts,
+        *scales,
         _BIG_ENDIAN,
+        out.buf,
+        out.offsets,
     )
-    return _split(buf, offsets)
 
 
-def _split(buf: np.ndarray, offsets: np.ndarray) -> list[bytes]:
-    data = buf.tobytes()
+def _split(buf: np.ndarray, offsets: np.ndarray, size: int) -> list[bytes]:
+    data = buf[:size].tobytes()
     bounds = offsets.tolist()
     return [data[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
 
@@ -364,9 +423,9 @@ def warm_up() -> None:
     )
     two = np.zeros((2, 2))
     no = np.zeros(2, dtype=bool)
-    readings = (two, two + 0.5, np.zeros((2, 2), dtype=bool), no, np.zeros(2), np.zeros(2))
+    readings = (two, two + 0.5, np.zeros((2, 2), dtype=bool), no)
     pos, yaw = np.array([[1.0, 1.0], [1.5, 1.2]]), np.zeros(2)
-    sense_and_encode_frames(
-        layout, sensing, 0, 0.0, pos, yaw, (*readings, np.zeros(2, dtype=np.int64))
-    )
+    counts = np.zeros((2, 3), dtype=np.int64)
+    out = FrameBuffer(2, 16)  # too small: the call that grows it is compiled too
+    sense_and_encode_frames(layout, sensing, 0, 0.0, pos, yaw, readings, counts, (0.1, 0.1), out)
     _warm = True

@@ -26,7 +26,7 @@ class ResourceModel:
 
     def __init__(self, cfg: WorldConfig, consumption: np.ndarray) -> None:
         self.cfg = cfg
-        self.consumption = consumption  # (N, R) level per second
+        self.consumption = np.ascontiguousarray(consumption, dtype=float)  # (N, R) per s
         n = len(consumption)
         self.levels = np.full((n, len(RESOURCE_TYPES)), cfg.resources.initial_level)
         st = cfg.stations
@@ -38,7 +38,7 @@ class ResourceModel:
             self._gain[j, RESOURCE_TYPES.index(s.resource)] = s.rate
         ta = cfg.task_area
         self._task_xy = np.array([ta.x, ta.y])
-        self._task_r2 = ta.radius**2
+        self._task_r2 = float(ta.radius**2)
 
     def at_station(self, pos: np.ndarray) -> np.ndarray:
         """(N, S) bool: robot centre within a station's radius."""
@@ -58,19 +58,33 @@ class ResourceModel:
         """Consume, refill, and report deaths (a level reached 0) for one step."""
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
-        refilling, in_task, working, died, dead = step_kernels.resources(
+        n, r = self.levels.shape
+        step = ResourceStep(
+            np.empty((n, r), dtype=bool),
+            np.empty(n, dtype=bool),
+            np.empty(n, dtype=bool),
+            np.empty(n, dtype=bool),
+            np.empty(n, dtype=np.int64),
+        )
+        dead = step_kernels.resources(
             np.ascontiguousarray(pos, dtype=float),
             np.ascontiguousarray(actuator, dtype=bool),
             self.levels,
-            np.ascontiguousarray(self.consumption, dtype=float),
-            self._station_xy.reshape(-1, 2),
+            self.consumption,
+            self._station_xy.reshape(-1, 2),  # (0,) in checkpoints of worlds without stations
             self._station_r2,
             self._gain,
             self._task_xy,
-            float(self._task_r2),
+            self._task_r2,
             float(dt),
+            step.refilling,
+            step.in_task,
+            step.working,
+            step.died,
+            step.dead,
         )
-        return ResourceStep(refilling, in_task, working, died, dead)
+        step.dead = step.dead[:dead]
+        return step
 
     def restart(self, index: int) -> None:
         self.levels[index] = self.cfg.resources.initial_level

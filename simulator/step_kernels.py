@@ -220,21 +220,25 @@ def resources(
     task_xy: np.ndarray,
     task_r2: float,
     dt: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    refilling: np.ndarray,
+    in_task: np.ndarray,
+    working: np.ndarray,
+    died: np.ndarray,
+    dead: np.ndarray,
+) -> int:
     """One step of :class:`simulator.resources.ResourceModel`: ``levels`` (N, R) in place,
-    and (refilling (N, R), in_task (N,), working (N,), died (N,), the indices of those who
-    died).
+    and into the given arrays refilling (N, R), in_task (N,), working (N,), died (N,), and
+    the indices of those who died (``dead`` (N,), whose first entries they fill: their
+    count is returned). The arrays come in, rather than out, because numba rebuilds the
+    Python type of each array a kernel returns, a few hundred nanoseconds each.
 
     A robot whose centre is within a station's radius gains that station's ``gain`` row
     per second; every robot consumes ``consumption`` per second; levels stay in [0, 1]; a
     level at 0 is a death. ``refilling`` is a gain on a level that was below 1.
     """
     n, r = levels.shape
-    refilling = np.zeros((n, r), dtype=np.bool_)
-    in_task = np.zeros(n, dtype=np.bool_)
-    working = np.zeros(n, dtype=np.bool_)
-    died = np.zeros(n, dtype=np.bool_)
     gained = np.zeros(r)
+    count = 0
     for i in range(n):
         x, y = pos[i, 0], pos[i, 1]
         gained[:] = 0.0
@@ -243,17 +247,22 @@ def resources(
             if dx * dx + dy * dy <= station_r2[s]:
                 for k in range(r):
                     gained[k] += gain[s, k]
+        gone = False
         for k in range(r):
             before = levels[i, k]
             refilling[i, k] = gained[k] > 0 and before < 1.0
             level = before + (gained[k] - consumption[i, k]) * dt
             level = min(max(level, 0.0), 1.0)
             levels[i, k] = level
-            died[i] = died[i] or level <= 0.0
+            gone = gone or level <= 0.0
+        died[i] = gone
+        if gone:
+            dead[count] = i
+            count += 1
         dx, dy = x - task_xy[0], y - task_xy[1]
         in_task[i] = dx * dx + dy * dy <= task_r2
         working[i] = in_task[i] and actuator[i]
-    return refilling, in_task, working, died, np.flatnonzero(died)
+    return count
 
 
 _warm = False
@@ -297,6 +306,9 @@ def warm_up() -> None:
         np.zeros(2),
         1.0,
         0.1,
+        np.zeros((1, 2), dtype=np.bool_),
+        *(np.zeros(1, dtype=np.bool_) for _ in range(3)),
+        np.zeros(1, dtype=np.int64),
     )
     _warm = True
 

@@ -13,8 +13,10 @@ class DropCounter:
         self._logger = logger
         self._first = first
         self.counts: Counter[str] = Counter()
+        self._total = 0  # read with every telemetry sample: kept, not summed
 
     def drop(self, reason: str, key: str, detail: str) -> None:
+        self._total += 1
         self.counts[reason] += 1
         n = self.counts[reason]
         if n <= self._first or n % 1000 == 0:
@@ -22,7 +24,7 @@ class DropCounter:
 
     @property
     def total(self) -> int:
-        return sum(self.counts.values())
+        return self._total
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.counts)

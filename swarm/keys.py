@@ -132,10 +132,11 @@ class WorldKeys:
 
     def __post_init__(self) -> None:
         check_name("world id", self.world)
+        object.__setattr__(self, "_prefix", f"{ROOT}/{self.world}")  # every key starts so
 
     @property
     def prefix(self) -> str:
-        return f"{ROOT}/{self.world}"
+        return self._prefix  # type: ignore[attr-defined]
 
     @property
     def clock(self) -> str:

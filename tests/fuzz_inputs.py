@@ -64,7 +64,7 @@ TARGETS = (
     lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r0").cmd_vel, data, True)),
     lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r1").cmd_task, data, True)),
     lambda data: SIM._handle(Inbound("batch", KEYS.cmd_batch("h"), data, True)),
-    lambda data: HOST._take_frame(KEYS.robot("r0").sense, data),
+    lambda data: HOST._take_frame(HOST.agents["r0"], KEYS.robot("r0").sense, data),
     lambda data: HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True)),
     QUERY,
 )

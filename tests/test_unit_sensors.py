@@ -354,10 +354,12 @@ def test_encoded_frames_are_the_sense_frames_encoded(robots):
     """The simulator sends frames packed straight from the readings: byte for byte the
     frames the messages would encode, in every kind of state (markers and robots in
     view, deaths, restarts, actuators on)."""
+    from simulator.frames import FrameBuffer
     from swarm.messages import SenseFrame, decode
 
     cfg = load_config("paper", robots=robots)
     engine = Engine(cfg.world, 3)
+    engine._frame_buffer = FrameBuffer(robots, 64)  # too small: the encoder asks for more
     rng = np.random.default_rng(3)
     everyone = np.arange(robots)
     seen_robot = seen_marker = 0
@@ -376,3 +378,4 @@ def test_encoded_frames_are_the_sense_frames_encoded(robots):
     assert seen_marker > 0
     assert seen_robot > 0 or robots == 1
     assert all(life.deaths >= 1 for life in engine.lives)
+    assert len(engine._frame_buffer.buf) >= sum(map(len, frames))
