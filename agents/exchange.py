@@ -100,6 +100,7 @@ class KnowledgeExchange:
         self.snapshots: OrderedDict[int, Snapshot] = OrderedDict()
         self.pending: list[tuple[int, Offer]] = []  # (the asker's tick, its offer)
         self.answered: set[tuple[int, bytes]] = set()
+        self._answered_from = math.inf  # the oldest tick in answered: pruned only past it
         self.death_pending = False
         self.waiting = 0  # transport threads waiting for a snapshot, under the lock
         self.cells: dict[tuple[int, int], Any] = {}  # cell -> its queryable
@@ -130,6 +131,7 @@ class KnowledgeExchange:
             self.snapshots.clear()
             self.pending = []
             self.answered = set()
+            self._answered_from = math.inf
         self.death_pending = False
 
     def on_death(self, core: AgentCore, frame: FrameView) -> None:
@@ -142,9 +144,10 @@ class KnowledgeExchange:
             self.snapshots[frame.tick] = snap
             while len(self.snapshots) > SNAPSHOTS_KEPT:
                 self.snapshots.popitem(last=False)
-            if self.answered:
-                oldest = frame.tick - SNAPSHOTS_KEPT
+            oldest = frame.tick - SNAPSHOTS_KEPT
+            if self._answered_from <= oldest:  # most ticks: nothing in it is that old
                 self.answered = {a for a in self.answered if a[0] > oldest}
+                self._answered_from = min((a[0] for a in self.answered), default=math.inf)
             if self.waiting:
                 self.lock.notify_all()
         self._move_to(snap.x, snap.y)
@@ -302,6 +305,7 @@ class KnowledgeExchange:
             if (asked.tick, payload) in self.answered:
                 return None  # the same query through a second cell
             self.answered.add((asked.tick, payload))
+            self._answered_from = min(self._answered_from, asked.tick)
             if wait:
                 # In lockstep our own frame of that tick may be being answered right now.
                 self.waiting += 1

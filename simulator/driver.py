@@ -112,6 +112,8 @@ class SimDriver(StopOnSignal):
         self.live_observers: set[str] = set()
         self.stop_requested = False
         self.ticks_per_second = round(1.0 / cfg.world.dt)
+        d = options.duration
+        self._end_tick = None if d is None else round(d / cfg.world.dt)  # _done, every tick
         # Each robot's velocity command key: the sample of every robot at every tick.
         self._velocity_keys = {
             self.keys.robot(name).cmd_vel: (name, i) for i, name in enumerate(self.engine.names)
@@ -409,8 +411,7 @@ class SimDriver(StopOnSignal):
     def _done(self) -> bool:
         if self.stop_requested:
             return True
-        d = self.options.duration
-        return d is not None and self.engine.tick >= round(d / self.cfg.world.dt)
+        return self._end_tick is not None and self.engine.tick >= self._end_tick
 
     # ---- the clocks ----------------------------------------------------------------------
 

@@ -66,3 +66,36 @@ def test_the_declared_cells_are_those_within_the_margin_after_every_move(
             assert set(exchange.cells) == _expected(x, y, radius), (x, y)
     finally:
         exchange.undeclare()
+
+
+def test_a_query_is_answered_once_and_forgotten_once_out_of_time():
+    """A query that comes through two cells is answered once; the record of it goes when
+    its tick falls out of the SNAPSHOTS_KEPT window, not before, and not later."""
+    from types import SimpleNamespace
+
+    from agents.exchange import SNAPSHOTS_KEPT
+    from swarm.messages import ExchangeQuery
+
+    exchange = _exchange(2.0)
+    core = SimpleNamespace(thresholds=[0.3, 0.6], expert=SimpleNamespace(value=5.0))
+
+    def share(tick: int) -> None:  # what share reads of a core and a frame
+        exchange.share(core, SimpleNamespace(tick=tick, x=10.0, y=10.0))
+
+    def ask(tick: int) -> object:
+        query = ExchangeQuery(tick, "all", (0.2, 0.5), 1.0, 10.0, 10.0)
+        return exchange._answer_query(query, query.encode(), wait=False)
+
+    share(100)
+    assert ask(100) is not None
+    assert ask(100) is None  # the same query through a second cell
+    for tick in range(101, 100 + SNAPSHOTS_KEPT):
+        share(tick)
+    assert ask(120) is not None
+    assert len(exchange.answered) == 2
+    share(100 + SNAPSHOTS_KEPT)  # tick 100 is now out of the window; 120 is not
+    assert [a[0] for a in exchange.answered] == [120]
+    assert ask(120) is None
+    for tick in range(101 + SNAPSHOTS_KEPT, 121 + SNAPSHOTS_KEPT):
+        share(tick)
+    assert not exchange.answered

@@ -48,6 +48,11 @@ class ForkedTrial:
         self.pid: int = self._process.pid
 
     @property
+    def sentinel(self) -> int:
+        """Ready once the trial has exited (for :func:`multiprocessing.connection.wait`)."""
+        return self._process.sentinel
+
+    @property
     def returncode(self) -> int | None:
         return self._process.exitcode
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import multiprocessing.connection
 import os
 import signal
 import subprocess
@@ -28,6 +29,8 @@ TrialProcess = subprocess.Popen[bytes] | ForkedTrial
 log = logging.getLogger("swarm.experiment")
 
 RETRIES = 1
+# How long a mode's trials take, in rank: the knowledge exchange costs the most.
+MODE_COST = {"hybrid": 2, "rl": 1, "random": 0}
 
 
 @dataclass
@@ -133,6 +136,10 @@ def run_trials(
             progress.done[trial.mode] += 1
         else:
             todo.append(TrialState(trial))
+    # The longest trials first: the last to finish are then short ones, and less of the
+    # machine idles while they do. (Only the order of running; the results' order is the
+    # protocol's.)
+    todo.sort(key=lambda state: -MODE_COST.get(state.trial.mode, 0))
     running: dict[str, tuple[TrialState, TrialProcess, float]] = {}
     try:
         while (todo or running) and not should_stop():
@@ -192,7 +199,12 @@ def _signal_group(proc: TrialProcess, sig: int) -> None:
 
 
 def _wait_any(procs: list[TrialProcess], timeout: float) -> list[TrialProcess]:
-    """The processes that have exited, waiting up to ``timeout`` for the first one."""
+    """The processes that have exited, waiting up to ``timeout`` for the first one: on the
+    forked trials' sentinels, or polling the others."""
+    sentinels = [getattr(p, "sentinel", None) for p in procs]
+    if procs and None not in sentinels:
+        multiprocessing.connection.wait(sentinels, timeout)
+        return [p for p in procs if p.poll() is not None]
     deadline = time.monotonic() + timeout
     while True:
         done = [p for p in procs if p.poll() is not None]
