@@ -220,3 +220,34 @@ def test_an_unknown_transport_is_refused():
         timeout=60,
     )
     assert done.returncode == 2 and "unknown transport 'telepathy'" in done.stderr
+
+
+_FORK_IMPORTS = """
+import sys
+import swarm.experiment.preload as preload
+before = set(sys.modules)
+try:
+    preload.TRIAL_COMMAND(args=sys.argv[1:], prog_name="swarm")
+except SystemExit as exc:
+    print("exit", exc.code)
+print("new modules:", sorted(set(sys.modules) - before))
+"""
+
+
+def test_a_trial_forked_from_the_warm_server_imports_nothing_more(tmp_path):
+    """What the fork server preloads is all that an in-process trial uses: a fork that
+    imported a module of its own would pay for it once per trial (typer's option
+    conversion imported pydantic, about 0.1 s a trial, before the server parsed a
+    trial's command line itself)."""
+    args = ["run", "--mode", "hybrid", "--duration", "2", "--transport", "inproc"]
+    args += ["--no-progress", "--no-plots", "--world-id", "warm", "--out", str(tmp_path)]
+    done = subprocess.run(
+        [sys.executable, "-c", _FORK_IMPORTS, *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    lines = done.stdout.splitlines()
+    assert "exit 0" in lines, done.stdout + done.stderr
+    assert lines[-1] == "new modules: []"
+    assert json.loads((tmp_path / "summary.json").read_text())["completed"]

@@ -79,11 +79,11 @@ def _trial_main(args: list[str], log: str) -> None:
     os.close(fd)
     os.close(null)
     os.environ["SWARM_DIE_WITH_PARENT"] = "1"
-    from swarm.cli import app
+    from swarm.experiment.preload import TRIAL_COMMAND  # the server's, built once
 
     code: Any = 0
     try:
-        app(args=args, prog_name="swarm")
+        TRIAL_COMMAND(args=args, prog_name="swarm")
     except SystemExit as exc:
         code = exc.code
     except BaseException:  # noqa: BLE001 - reported in the trial's log, as a process would
