@@ -381,7 +381,8 @@ class Engine:
             self._step_bodies_natively()
         else:
             self._step_bodies()
-        step = self.resources.step(self.pos, self.actuator, self.cfg.dt)
+        # Written over: the last step's arrays are read until this step, never after.
+        step = self.resources.step(self.pos, self.actuator, self.cfg.dt, into=self.last_step)
         self.last_step = step
         for life, working in zip(self.lives, step.working.tolist()):
             life.life_steps += 1

@@ -29,6 +29,7 @@ class ResourceModel:
         self.consumption = np.ascontiguousarray(consumption, dtype=float)  # (N, R) per s
         n = len(consumption)
         self.levels = np.full((n, len(RESOURCE_TYPES)), cfg.resources.initial_level)
+        self._dead_rows = np.empty(n, dtype=np.int64)  # the dead of the step written over
         st = cfg.stations
         self._station_xy = np.array([[s.x, s.y] for s in st], dtype=float)
         self._station_r2 = np.array([s.radius**2 for s in st])
@@ -54,18 +55,31 @@ class ResourceModel:
         pos = np.ascontiguousarray(pos, dtype=float).reshape(-1, 2)
         return step_kernels.within(pos, self._task_xy, float(self._task_r2))
 
-    def step(self, pos: np.ndarray, actuator: np.ndarray, dt: float) -> ResourceStep:
-        """Consume, refill, and report deaths (a level reached 0) for one step."""
+    def step(
+        self, pos: np.ndarray, actuator: np.ndarray, dt: float, into: ResourceStep | None = None
+    ) -> ResourceStep:
+        """Consume, refill, and report deaths (a level reached 0) for one step: a new
+        :class:`ResourceStep`, or ``into`` written over (the engine's, every step: its
+        arrays are then valid until the next step)."""
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
         n, r = self.levels.shape
-        step = ResourceStep(
-            np.empty((n, r), dtype=bool),
-            np.empty(n, dtype=bool),
-            np.empty(n, dtype=bool),
-            np.empty(n, dtype=bool),
-            np.empty(n, dtype=np.int64),
-        )
+        reuse = into is not None and into.refilling.shape == (n, r) and into.in_task.shape == (n,)
+        if reuse:
+            assert into is not None
+            step = into
+            dead_rows = getattr(self, "_dead_rows", None)  # not in older checkpoints
+            if dead_rows is None or len(dead_rows) != n:
+                dead_rows = self._dead_rows = np.empty(n, dtype=np.int64)
+        else:
+            step = ResourceStep(
+                np.empty((n, r), dtype=bool),
+                np.empty(n, dtype=bool),
+                np.empty(n, dtype=bool),
+                np.empty(n, dtype=bool),
+                np.empty(0, dtype=np.int64),
+            )
+            dead_rows = np.empty(n, dtype=np.int64)
         dead = step_kernels.resources(
             np.ascontiguousarray(pos, dtype=float),
             np.ascontiguousarray(actuator, dtype=bool),
@@ -81,9 +95,9 @@ class ResourceModel:
             step.in_task,
             step.working,
             step.died,
-            step.dead,
+            dead_rows,
         )
-        step.dead = step.dead[:dead]
+        step.dead = dead_rows[:dead]
         return step
 
     def restart(self, index: int) -> None:

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from simulator import step_kernels
-from simulator.resources import ResourceModel
+from simulator.resources import ResourceModel, ResourceStep
 from swarm.config import RESOURCE_TYPES, load_config
 
 WORLD = load_config("paper").world
@@ -143,7 +143,18 @@ def test_resources_match_numpy(state):
     model = ResourceModel(WORLD, consumption)
     model.levels = levels.copy()
     expected = _resources_reference(model, pos, actuator, DT)
+    again = ResourceModel(WORLD, consumption)
+    again.levels = levels.copy()
+    n = len(pos)
+    written_over = ResourceStep(  # the engine's last step, full of another step's values
+        np.ones((n, 2), bool), np.ones(n, bool), np.ones(n, bool), np.ones(n, bool), np.arange(n)
+    )
     step = model.step(pos, actuator, DT)
+    into = again.step(pos, actuator, DT, into=written_over)
+    assert into is written_over
+    for field in ("refilling", "in_task", "working", "died", "dead"):
+        assert np.array_equal(getattr(into, field), getattr(step, field)), field
+    assert np.array_equal(again.levels, model.levels)
     assert np.array_equal(model.levels, expected[0])
     assert np.array_equal(step.refilling, expected[1])
     assert np.array_equal(step.in_task, expected[2])
