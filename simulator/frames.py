@@ -353,47 +353,29 @@ def sense_and_encode_frames(
     ``readings`` are the motor, levels, refilling and actuator arrays, all C-contiguous;
     ``counts`` (N, 3) int64 each robot's steps alive, steps worked and deaths, which
     ``scales`` (dt, points per step) turn into its lifetime and points."""
-    size = _sense_and_encode_into(
-        layout, sensing, tick, time, pos, yaw, readings, counts, scales, out
-    )
-    if size < 0:  # the sensors read again, the same: a pure function of the same state
-        out.grow(-size)
-        size = _sense_and_encode_into(
-            layout, sensing, tick, time, pos, yaw, readings, counts, scales, out
+    size = -1
+    while size < 0:
+        size = _sense_and_encode(
+            pos,
+            yaw,
+            *sensing,
+            layout.header,
+            layout.resources,
+            layout.marker_heads,
+            layout.marker_starts,
+            layout.robot_head,
+            tick,
+            time,
+            *readings,
+            counts,
+            *scales,
+            _BIG_ENDIAN,
+            out.buf,
+            out.offsets,
         )
+        if size < 0:  # read again into more room: the same, a pure function of the state
+            out.grow(-size)
     return _split(out.buf, out.offsets, size)
-
-
-def _sense_and_encode_into(
-    layout: FrameLayout,
-    sensing: tuple,
-    tick: int,
-    time: float,
-    pos: np.ndarray,
-    yaw: np.ndarray,
-    readings: tuple[np.ndarray, ...],
-    counts: np.ndarray,
-    scales: tuple[float, float],
-    out: FrameBuffer,
-) -> int:
-    return _sense_and_encode(
-        pos,
-        yaw,
-        *sensing,
-        layout.header,
-        layout.resources,
-        layout.marker_heads,
-        layout.marker_starts,
-        layout.robot_head,
-        tick,
-        time,
-        *readings,
-        counts,
-        *scales,
-        _BIG_ENDIAN,
-        out.buf,
-        out.offsets,
-    )
 
 
 def _split(buf: np.ndarray, offsets: np.ndarray, size: int) -> list[bytes]:
