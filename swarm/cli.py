@@ -579,6 +579,10 @@ def experiment(
     """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
     setup_logging(log_level, "experiment")
     get_config(world, robots)
+    if transport == "inproc":
+        from swarm.experiment.forked import start_server
+
+        start_server()  # its imports beside this process's next ones
     from swarm.experiment.main import ExperimentError, run_experiment
     from swarm.experiment.protocol import preset
 

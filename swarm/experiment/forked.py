@@ -18,6 +18,7 @@ As with any ``multiprocessing`` program, the server imports the launching progra
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import subprocess
 import sys
@@ -33,6 +34,14 @@ def _context() -> Any:
         _CONTEXT = multiprocessing.get_context("forkserver")
         _CONTEXT.set_forkserver_preload(["swarm.experiment.preload"])
     return _CONTEXT
+
+
+def start_server() -> None:
+    """Start the warm server now, so that its imports (about a second) run beside the
+    launching process's own (the figures' matplotlib and scipy, another second) instead
+    of after them, when the first trial asks for it."""
+    _context()
+    multiprocessing.forkserver.ensure_running()
 
 
 class ForkedTrial:

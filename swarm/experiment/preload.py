@@ -5,6 +5,8 @@ session, starts a thread or touches a file the trials write."""
 
 from __future__ import annotations
 
+import atexit
+import gc
 import io
 
 from rich.console import Console
@@ -43,3 +45,8 @@ def _parse_a_trial_command() -> None:
 
 
 _parse_a_trial_command()
+# Everything loaded so far lives as long as the server: out of the collector's sight, a
+# trial's full collections do not walk (and, in a fork, copy) the server's 130 000
+# objects. A 7200 s trial's collections took 197 ms, 124 ms with this.
+gc.freeze()
+atexit.register(gc.unfreeze)  # the server's own exit, or it takes a second (trials _exit)
