@@ -47,6 +47,7 @@ from swarm.messages import (
     decode,
 )
 from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
+from swarm.velocity_wire import velocity_bytes
 
 log = logging.getLogger("swarm.agent")
 
@@ -445,7 +446,7 @@ class AgentHost(StopOnSignal):
             agent.pending = None
             if agent.cmd_vel is not None and agent.cmd_task is not None:
                 task = out.task.encode() if out.task is not None else b""
-                velocity = out.velocity.encode()
+                velocity = velocity_bytes(out.velocity)
                 if task:
                     agent.cmd_task.put(task)
                 agent.cmd_vel.put(velocity)

@@ -39,11 +39,11 @@ from swarm.messages import (
     SimHealth,
     StatusBatch,
     TaskCommand,
-    VelocityCommand,
     WorldState,
     decode,
 )
 from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
+from swarm.velocity_wire import read_velocity
 
 log = logging.getLogger("swarm.sim")
 
@@ -53,6 +53,11 @@ WAIT_LOG_PERIOD_S = 5.0
 # the frame went to nobody; a duplicate is harmless (the agent answers it again).
 RESEND_S = 1.0
 ROUTER_CHECK_S = 1.0
+
+
+# Batches of up to this many commands are applied one by one: for a few robots, numpy's
+# array calls cost more than the commands (4.4 against 2.7 us for three).
+SMALL_BATCH = 8
 
 
 @dataclass(frozen=True)
@@ -281,7 +286,8 @@ class SimDriver(StopOnSignal):
         except MessageError as exc:
             self.drops.drop("invalid", item.key, str(exc))
             return ()
-        index = self.engine.index
+        engine = self.engine
+        index = engine.index
         rows, v, w = [], [], []
         for name, vi, wi, task in zip(batch.robots, batch.v, batch.w, batch.task):
             i = index.get(name)
@@ -289,12 +295,15 @@ class SimDriver(StopOnSignal):
                 self.drops.drop("unknown robot", item.key, f"no robot {name!r} in this world")
                 continue
             if task >= 0:
-                self.engine.set_actuator(i, task == 1)
+                engine.set_actuator(i, task == 1)
             rows.append(i)
             v.append(vi)
             w.append(wi)
-        if rows:
-            self.engine.commands(np.array(rows, dtype=np.intp), np.array(v), np.array(w))
+        if len(rows) <= SMALL_BATCH:  # the same numbers, without numpy's fixed costs
+            for i, vi, wi in zip(rows, v, w):
+                engine.command(i, vi, wi)
+        else:
+            engine.commands(np.array(rows, dtype=np.intp), np.array(v), np.array(w))
         if batch.tick != self.engine.tick:
             return ()
         return tuple(self.engine.names[i] for i in rows)
@@ -303,12 +312,12 @@ class SimDriver(StopOnSignal):
         robot = self._velocity_keys.get(item.key)
         if robot is not None:
             try:
-                cmd = decode(VelocityCommand, item.payload)
+                tick, v, w = read_velocity(item.payload)
             except MessageError as exc:
                 self.drops.drop("invalid", item.key, str(exc))
                 return None
-            self.engine.command(robot[1], cmd.v, cmd.w)
-            return robot[0] if cmd.tick == self.engine.tick else None
+            self.engine.command(robot[1], v, w)
+            return robot[0] if tick == self.engine.tick else None
         name = self.keys.robot_of(item.key)
         index = self.engine.index.get(name) if name is not None else None
         if index is None:
