@@ -80,6 +80,7 @@ class _Agent:
     def __init__(self, bus: Bus, keys: RobotKeys, batch: bool) -> None:
         self.keys = keys
         self.name = keys.name
+        self.sense_key = keys.sense  # in each drop's message, of a batch's frame too
         self.telemetry = bus.publisher(keys.telemetry)
         self.cmd_vel: Publisher | None = None
         self.cmd_task: Publisher | None = None
@@ -404,7 +405,7 @@ class AgentHost(StopOnSignal):
         for name, frame in zip(batch.robots, batch.frames):
             agent = self.agents.get(name)
             if agent is not None:
-                self._take_frame(agent, agent.keys.sense, frame)
+                self._take_frame(agent, agent.sense_key, frame)
 
     def _answer_again(self, agent: _Agent, tick: int) -> None:
         """The same commands again for a frame answered already: the simulator sends a
@@ -452,13 +453,14 @@ class AgentHost(StopOnSignal):
                 agent.cmd_vel.put(velocity)
                 agent.last_answer = (task, velocity)
         if self.cmd_batch is not None:
-            batch = CommandBatch(
-                answers[0][1].tick,
-                tuple(a.name for a, _, _ in answers),
-                tuple(out.velocity.v for _, _, out in answers),
-                tuple(out.velocity.w for _, _, out in answers),
-                tuple(-1 if out.task is None else int(out.task.on) for _, _, out in answers),
-            )
+            names, v, w, task = [], [], [], []
+            for agent, _, out in answers:
+                names.append(agent.name)
+                v.append(out.velocity.v)
+                w.append(out.velocity.w)
+                task.append(-1 if out.task is None else int(out.task.on))
+            tick = answers[0][1].tick
+            batch = CommandBatch(tick, tuple(names), tuple(v), tuple(w), tuple(task))
             payload = batch.encode()
             self.cmd_batch.put(payload)
             self.last_batch = (batch.tick, payload)

@@ -306,7 +306,8 @@ class SimDriver(StopOnSignal):
             engine.commands(np.array(rows, dtype=np.intp), np.array(v), np.array(w))
         if batch.tick != self.engine.tick:
             return ()
-        return tuple(self.engine.names[i] for i in rows)
+        names = engine.names
+        return tuple([names[i] for i in rows])
 
     def _on_command(self, item: Inbound) -> str | None:
         robot = self._velocity_keys.get(item.key)

@@ -110,7 +110,7 @@ def _parser(kind: Any) -> Any:
 
         def parse_tuple(value: Any, path: str) -> tuple[Any, ...]:
             _check_array(value, path)
-            return tuple(item(v, path) for v in value)
+            return tuple([item(v, path) for v in value])
 
         return parse_tuple
     raise TypeError(f"unsupported message field type {kind!r}")
@@ -750,6 +750,9 @@ class SenseBatch(Message):
         _require(len(self.robots) == len(self.frames), "sense_batch: robots and frames differ")
 
 
+_TASK_CODES = frozenset((-1, 0, 1))
+
+
 @message
 class CommandBatch(Message):
     """A host's answer to a sense batch: one velocity command per robot it drives, and
@@ -769,7 +772,7 @@ class CommandBatch(Message):
             len(self.v) == n and len(self.w) == n and len(self.task) == n,
             "cmd_batch: robots, v, w and task differ in length",
         )
-        _require(all(t in (-1, 0, 1) for t in self.task), "cmd_batch: task is -1, 0 or 1")
+        _require(_TASK_CODES.issuperset(self.task), "cmd_batch: task is -1, 0 or 1")
 
 
 @message
