@@ -288,8 +288,8 @@ class Engine:
     def _free_spawn(self, exclude: int, placed: int | None = None) -> tuple[float, float, float]:
         """A random free pose: clear of walls, stations, the task area and other robots."""
         cfg = self.cfg
-        others = [j for j in range(placed if placed is not None else len(self.names))]
-        others = [j for j in others if j != exclude]
+        count = placed if placed is not None else len(self.names)
+        others = self.pos[[j for j in range(count) if j != exclude]]  # (K, 2), a copy
         candidates = cfg.spawn_points
         best, best_gap = None, -1.0
         for _ in range(2000):
@@ -304,7 +304,10 @@ class Engine:
                 self.resources.at_station(p).any() or self.resources.in_task_area(p).any()
             ):
                 continue
-            gap = min((float(np.hypot(*(self.pos[j] - p[0]))) for j in others), default=1e9)
+            # Every robot's distance in one call: a crowded arena may take all 2000 tries,
+            # and a call per robot made a restart among 300 robots take a second.
+            d = others - p[0]
+            gap = float(np.hypot(d[:, 0], d[:, 1]).min()) if len(d) else 1e9
             if gap >= cfg.spawn_margin:
                 return x, y, yaw
             if gap > best_gap:
