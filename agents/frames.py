@@ -44,10 +44,11 @@ class FrameView:
     def __init__(self, data: np.ndarray, tick: int | None = None, deaths: int | None = None):
         """``data``: the kernels' layout; ``tick`` and ``deaths`` where they are integers
         too large for it (a frame that came the slow way)."""
+        head = data[: fk.HEAD].tolist()
         (t, time, x, y, _, _, _, r, b, fill_r, fill_b, in_area, working, points, lifetime, dead) = (
-            data[: fk.SONARS].tolist()
+            head[: fk.SONARS]
         )
-        sonars, detections = data[fk.SONARS : fk.HEAD].tolist()
+        sonars, detections = head[fk.SONARS :]
         self.tick = int(t) if tick is None else tick
         self.time = time
         self.x = x
@@ -117,7 +118,7 @@ def read_frame(payload: bytes) -> FrameView:
     if type(payload) is not bytes:
         payload = bytes(payload)
     if len(payload) <= FAST_MAX_BYTES:
-        data = np.empty(fk.output_size(len(payload)))
+        data = np.empty(fk.HEAD + len(payload))  # fk.output_size, inline
         if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
             return FrameView(data)
     return view_of(decode(SenseFrame, payload))  # the precise error, or another encoder's

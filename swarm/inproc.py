@@ -78,9 +78,7 @@ class InprocNetwork:
         self._by_key = {k: v for k, v in self._by_key.items() if not _intersects(pattern, k)}
         for publisher in self._publishers.values():
             if _intersects(pattern, publisher.key):
-                targets = self.subscribers_for(publisher.key)  # a new list: a put may be on
-                publisher._targets = targets
-                publisher.matching = bool(targets)
+                publisher.deliver_to(self.subscribers_for(publisher.key))
 
     def _add_publisher(self, key: str) -> _InprocPublisher:
         with self._lock:
@@ -178,18 +176,22 @@ class _InprocPublisher:
         self, key: str, targets: list[tuple[Inbox, str]], pid: int, network: InprocNetwork
     ) -> None:
         self.key = key
-        self._targets = targets
-        self.matching = bool(targets)
         self._pid = pid
         self._network = network
+        self.deliver_to(targets)
+
+    def deliver_to(self, targets: list[tuple[Inbox, str]]) -> None:
+        """From now on, samples go to these subscribers: a new list, as a put may be on."""
+        self._sinks = [(inbox.sink(tag), tag) for inbox, tag in targets]
+        self.matching = bool(targets)
 
     def refresh(self) -> bool:
         return self.matching
 
     def put(self, payload: bytes) -> None:
         key = self.key
-        for inbox, tag in self._targets:
-            inbox.put(Inbound(tag, key, payload, True))
+        for sink, tag in self._sinks:
+            sink(Inbound(tag, key, payload, True))
 
     def undeclare(self) -> None:
         self._network._remove_publisher(self._pid)

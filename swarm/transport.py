@@ -175,7 +175,7 @@ class Inbox:
         self.on_idle: Callable[[], None] | None = None
 
     def callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
-        put = self._quiet.append if tag in self._quiet_tags else self._queue.put
+        put = self.sink(tag)
         delete = zenoh.SampleKind.DELETE
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -184,6 +184,10 @@ class Inbox:
             )
 
         return on_sample
+
+    def sink(self, tag: str) -> Callable[[Inbound], None]:
+        """What :meth:`put` does with the items of ``tag``, looked up once."""
+        return self._quiet.append if tag in self._quiet_tags else self._queue.put
 
     def put(self, item: Inbound) -> None:
         if item.tag in self._quiet_tags:
