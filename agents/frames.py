@@ -118,7 +118,7 @@ def read_frame(payload: bytes) -> FrameView:
     if type(payload) is not bytes:
         payload = bytes(payload)
     if len(payload) <= FAST_MAX_BYTES:
-        data = np.empty(fk.HEAD + len(payload))  # fk.output_size, inline
+        data = np.empty(fk.HEAD + len(payload))  # fk.output_size, inline (the kernel checks)
         if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
             return FrameView(data)
     return view_of(decode(SenseFrame, payload))  # the precise error, or another encoder's

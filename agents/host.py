@@ -80,7 +80,7 @@ class _Agent:
     def __init__(self, bus: Bus, keys: RobotKeys, batch: bool) -> None:
         self.keys = keys
         self.name = keys.name
-        self.sense_key = keys.sense  # in each drop's message, of a batch's frame too
+        self.sense_key = keys.sense  # kept: a bad frame of a batch is dropped under it
         self.telemetry = bus.publisher(keys.telemetry)
         self.cmd_vel: Publisher | None = None
         self.cmd_task: Publisher | None = None

@@ -10,6 +10,7 @@ the paper.
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +44,8 @@ from swarm.messages import (
     TaskState,
 )
 from swarm.pioneer import sonar_poses
+
+log = logging.getLogger("simulator.engine")
 
 GRAVITY = 9.81
 TRACTION_MU = 0.5  # wheel-floor sliding friction coefficient
@@ -306,13 +309,16 @@ class Engine:
                 continue
             # Every robot's distance in one call: a crowded arena may take all 2000 tries,
             # and a call per robot made a restart among 300 robots take a second.
+            # fmin: a robot at a NaN position (a broken body) is left out, not every try.
             d = others - p[0]
-            gap = float(np.hypot(d[:, 0], d[:, 1]).min()) if len(d) else 1e9
+            gap = float(np.fmin.reduce(np.hypot(d[:, 0], d[:, 1]))) if len(d) else 1e9
             if gap >= cfg.spawn_margin:
                 return x, y, yaw
             if gap > best_gap:
                 best, best_gap = (x, y, yaw), gap
-        assert best is not None
+        if best is None:  # every try in a station or the task area, or the others all NaN
+            log.warning("no free pose for robot %d: it restarts at the last pose tried", exclude)
+            return x, y, yaw
         return best
 
     def _place(self, i: int, pose: tuple[float, float, float]) -> None:

@@ -12,10 +12,15 @@ encoder's integers or field order) goes to ``decode``, which reads it or gives t
 from __future__ import annotations
 
 import struct
+from dataclasses import fields
 
 import msgpack
 
-from swarm.messages import SCHEMA_VERSION, MessageError, VelocityCommand, decode
+from swarm.messages import SCHEMA_VERSION, VelocityCommand, decode
+
+if [f.name for f in fields(VelocityCommand)] != ["tick", "v", "w"] or VelocityCommand.POSITIONAL:
+    # The layout below is that of these three fields in a map: a new field needs it anew.
+    raise ImportError("swarm.velocity_wire reads a VelocityCommand of tick, v and w only")
 
 _HEAD = b"\x85\xa4tick"  # a map of five: tick, v, w, then the envelope's _v and _t
 _V = b"\xa1v\xcb"  # "v", then a float64
@@ -36,10 +41,18 @@ _LAYOUTS = [
     (low, high, _HEAD + marker, struct.Struct(f">{len(_HEAD) + len(marker)}s{code}{_BODY}"))
     for low, high, marker, code in _FORMS
 ]
-_READERS: dict[int, struct.Struct] = {}  # by the byte after the head
-for (_low, _high, _marker, _), (*_, _layout) in zip(_FORMS, _LAYOUTS):
-    for _byte in [_marker[0]] if _marker else [b & 0xFF for b in range(_low, _high + 1)]:
-        _READERS[_byte] = _layout
+
+
+def _readers() -> dict[int, struct.Struct]:
+    """Each form's layout, by the byte after the head: a marker, or a fixint's own byte."""
+    readers = {}
+    for (low, high, marker, _), (_, _, _, layout) in zip(_FORMS, _LAYOUTS):
+        for byte in [marker[0]] if marker else [b & 0xFF for b in range(low, high + 1)]:
+            readers[byte] = layout
+    return readers
+
+
+_READERS = _readers()
 
 
 def velocity_bytes(command: VelocityCommand) -> bytes:
@@ -52,7 +65,7 @@ def velocity_bytes(command: VelocityCommand) -> bytes:
     return command.encode()
 
 
-def read_velocity(payload: bytes) -> tuple[int, float, float]:
+def read_velocity(payload: bytes | bytearray | memoryview) -> tuple[int, float, float]:
     """The tick, v and w of an encoded command; MessageError if it is not a valid one."""
     if type(payload) is bytes and len(payload) > len(_HEAD) and payload.startswith(_HEAD):
         layout = _READERS.get(payload[len(_HEAD)])
@@ -64,4 +77,6 @@ def read_velocity(payload: bytes) -> tuple[int, float, float]:
     return command.tick, command.v, command.w
 
 
-__all__ = ["MessageError", "read_velocity", "velocity_bytes"]
+_SAMPLE = VelocityCommand(70000, 0.25, -0.5)
+if velocity_bytes(_SAMPLE) != _SAMPLE.encode():  # msgpack's layout changed: say so at once
+    raise ImportError("swarm.velocity_wire's layout is not msgpack's any more")

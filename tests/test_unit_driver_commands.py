@@ -43,10 +43,10 @@ def test_a_batch_sets_what_the_single_commands_set(robots: int) -> None:
             single._handle(Inbound("cmd", rk.cmd_task, on, True))
         cmd = VelocityCommand(tick, vi, wi).encode()
         assert single._handle(Inbound("cmd", rk.cmd_vel, cmd, True)) == (name,)
-    for a, b in [(batched.engine, single.engine)]:
-        assert a.target.tobytes() == b.target.tobytes()
-        assert a.last_command.tobytes() == b.last_command.tobytes()
-        assert a.actuator.tobytes() == b.actuator.tobytes()
+    a, b = batched.engine, single.engine
+    assert a.target.tobytes() == b.target.tobytes()
+    assert a.last_command.tobytes() == b.last_command.tobytes()
+    assert a.actuator.tobytes() == b.actuator.tobytes()
     assert np.abs(batched.engine.target[:, 0]).max() <= batched.engine.model.max_v
 
 

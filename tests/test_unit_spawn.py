@@ -15,10 +15,10 @@ from simulator.engine import WALL_CLEARANCE, Engine
 from swarm.config import load_config
 
 
-def reference_spawn(e: Engine, exclude: int) -> tuple[float, float, float]:
+def reference_spawn(e: Engine, exclude: int, placed: int | None) -> tuple[float, float, float]:
     """The search as it was: one distance call per robot."""
     cfg = e.cfg
-    others = [j for j in range(len(e.names)) if j != exclude]
+    others = [j for j in range(len(e.names) if placed is None else placed) if j != exclude]
     candidates = cfg.spawn_points
     best, best_gap = None, -1.0
     for _ in range(2000):
@@ -52,16 +52,17 @@ def test_the_pose_is_the_per_robot_searchs(robots: int, margin: float) -> None:
     e = Engine(world, seed=robots)
     for i in range(min(robots, 4)):
         assert same_search(e, i)
+        assert same_search(e, i, placed=i)  # as the engine places its robots at the start
 
 
-def same_search(e: Engine, exclude: int) -> bool:
+def same_search(e: Engine, exclude: int, placed: int | None = None) -> bool:
     """The same pose from the same random stream, and the stream left in the same state."""
     before = e.rng
     reference_rng, new_rng = copy.deepcopy(before), copy.deepcopy(before)
     e.rng = reference_rng
-    expected = reference_spawn(e, exclude)
+    expected = reference_spawn(e, exclude, placed)
     e.rng = new_rng
-    got = e._free_spawn(exclude=exclude)
+    got = e._free_spawn(exclude=exclude, placed=placed)
     e.rng = before
     return got == expected and new_rng.bit_generator.state == reference_rng.bit_generator.state
 
@@ -72,3 +73,15 @@ def test_spawn_points_are_searched_the_same_way() -> None:
     world = dataclasses.replace(cfg.world, spawn_points=points)
     e = Engine(world, seed=7)
     assert same_search(e, 2)
+
+
+def test_a_robot_at_a_nan_position_does_not_stop_a_restart() -> None:
+    """A broken body's NaN position is left out of the distances: the others still count,
+    and with every other robot at NaN the restart still gets a pose."""
+    e = Engine(load_config("paper", robots=4).world, seed=3)
+    e.pos[2] = np.nan
+    x, y, _ = e._free_spawn(exclude=0)
+    free = [j for j in (1, 3) if math.hypot(e.pos[j, 0] - x, e.pos[j, 1] - y) < e.cfg.spawn_margin]
+    assert math.isfinite(x) and math.isfinite(y) and not free
+    e.pos[1:] = np.nan
+    assert all(math.isfinite(c) for c in e._free_spawn(exclude=0))

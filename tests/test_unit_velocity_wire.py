@@ -93,6 +93,8 @@ def envelope(**fields) -> bytes:
         b"",
         b"\x85\xa4tick",
         b"\xc1",
+        velocity_bytes(VelocityCommand(5, 0.1, 0.2)) + b"\x00",  # trailing bytes
+        velocity_bytes(VelocityCommand(70000, 0.1, 0.2)) + b"\xc0",
     ],
 )
 def test_other_forms_and_bad_payloads_as_decode_takes_them(payload: bytes) -> None:
@@ -113,8 +115,10 @@ def test_a_wrong_type_of_payload_is_a_message_error() -> None:
 def test_any_change_to_the_bytes_reads_as_decode_reads_it(tick: int, data: st.DataObject) -> None:
     """Flipped, cut or added bytes: the same numbers as decode or its MessageError."""
     payload = bytearray(velocity_bytes(VelocityCommand(tick, 0.3, -0.7)))
-    at = data.draw(st.integers(0, len(payload) - 1))
     how = data.draw(st.sampled_from(["flip", "cut", "grow"]))
+    at = data.draw(
+        st.integers(0, len(payload) - (0 if how == "grow" else 1))
+    )  # grow: at the end too
     if how == "flip":
         payload[at] ^= data.draw(st.integers(1, 255))
     elif how == "cut":
@@ -122,3 +126,20 @@ def test_any_change_to_the_bytes_reads_as_decode_reads_it(tick: int, data: st.Da
     else:
         payload[at:at] = data.draw(st.binary(min_size=1, max_size=3))
     assert same(read(bytes(payload)), decoded(bytes(payload)))
+
+
+def test_msgpacks_own_forms_take_the_fast_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The point of the module: neither msgpack's generic encoder nor decode runs for the
+    forms msgpack writes."""
+    import swarm.velocity_wire as wire
+
+    payloads = [velocity_bytes(VelocityCommand(t, 0.25, -0.5)) for t in EDGE_TICKS[1:-2]]
+
+    def refuse(*_: object) -> None:
+        raise AssertionError("the slow path ran")
+
+    monkeypatch.setattr(wire, "decode", refuse)
+    monkeypatch.setattr(VelocityCommand, "encode", refuse)
+    for tick, payload in zip(EDGE_TICKS[1:-2], payloads):
+        assert velocity_bytes(VelocityCommand(tick, 0.25, -0.5)) == payload
+        assert read_velocity(payload) == (tick, 0.25, -0.5)
