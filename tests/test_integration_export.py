@@ -159,7 +159,7 @@ def test_mcap_reads_with_the_independent_mcap_readers(session, tmp_path):
 def test_a_damaged_log_is_reported_and_the_rest_exported(session, tmp_path):
     data = bytearray(session.read_bytes())
     middle = len(data) // 2
-    data[middle : middle + 8] = b"\xde\xad\xbe\xef" * 2
+    data[middle] ^= 0xFF  # one byte: one frame, where eight could span two
     data += bytes(random.Random(1).randrange(256) for _ in range(300))
     damaged = tmp_path / "damaged.zlog"
     damaged.write_bytes(bytes(data))

@@ -207,9 +207,13 @@ def test_a_killed_router_restarted_on_its_address_gets_everyone_back(procs):
         before = obs.sim_time("r0")
         procs.start("router-again", "router", "--listen", ep)
         obs.wait_for(lambda: obs.sim_alive and obs.agents == {"r0", "r1"}, "everyone back", 60)
+        # Only statuses sent from now on: the last one from before the kill says
+        # "commanded" too, and the world must not be stopped before the new router carries
+        # it (its end would then reach nobody).
+        obs.status.clear()
         obs.wait_for(
-            lambda: all(obs.status[r][-1].commanded for r in ("r0", "r1")),
-            "both robots commanded again",
+            lambda: all(obs.status.get(r) and obs.status[r][-1].commanded for r in ("r0", "r1")),
+            "both robots commanded again, through the new router",
             60,
         )
         t = obs.sim_time("r0")
