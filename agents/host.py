@@ -450,7 +450,7 @@ class AgentHost(StopOnSignal):
                 velocity = velocity_bytes(out.velocity)
                 if task:
                     agent.cmd_task.put(task)
-                agent.cmd_vel.put(velocity)
+                agent.cmd_vel.put_with(velocity, out.velocity)
                 agent.last_answer = (task, velocity)
         if self.cmd_batch is not None:
             names, v, w, task = [], [], [], []
@@ -468,7 +468,7 @@ class AgentHost(StopOnSignal):
         for agent, frame, out in answers:
             if out.telemetry is not None:
                 out.telemetry.dropped = self.drops.total
-                agent.telemetry.put(out.telemetry.encode())
+                agent.telemetry.put_with(out.telemetry.encode(), out.telemetry)
             if agent.checkpoint is not None:
                 if agent.checkpoint_time is None:
                     agent.checkpoint_time = frame.time

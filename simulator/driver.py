@@ -28,6 +28,7 @@ import numpy as np
 from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
 from swarm.bus import Bus, Publisher, ZenohBus
+from swarm.carried import DecodedStatusBatch
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.keys import RobotKeys, WorldKeys
@@ -39,6 +40,7 @@ from swarm.messages import (
     SimHealth,
     StatusBatch,
     TaskCommand,
+    VelocityCommand,
     WorldState,
     decode,
 )
@@ -312,11 +314,15 @@ class SimDriver(StopOnSignal):
     def _on_command(self, item: Inbound) -> str | None:
         robot = self._velocity_keys.get(item.key)
         if robot is not None:
-            try:
-                tick, v, w = read_velocity(item.payload)
-            except MessageError as exc:
-                self.drops.drop("invalid", item.key, str(exc))
-                return None
+            command = item.carried  # in process, the agent's own (swarm.carried)
+            if type(command) is VelocityCommand:
+                tick, v, w = command.tick, command.v, command.w
+            else:
+                try:
+                    tick, v, w = read_velocity(item.payload)
+                except MessageError as exc:
+                    self.drops.drop("invalid", item.key, str(exc))
+                    return None
             self.engine.command(robot[1], v, w)
             return robot[0] if tick == self.engine.tick else None
         name = self.keys.robot_of(item.key)
@@ -394,13 +400,17 @@ class SimDriver(StopOnSignal):
         """Every robot's status, on its own key and in one batch, to whoever subscribes;
         ``final``: at the end of the world, asking the transport who does, now."""
         e = self.engine
-        statuses = [e.status(i).encode() for i in range(len(self.faces))]
+        decoded = tuple([e.status(i) for i in range(len(self.faces))])
+        statuses = tuple([status.encode() for status in decoded])
         for face, status in zip(self.faces, statuses):
             if face.status.refresh() if final else face.status.matching:
                 face.status.put(status)
         batch = self.status_batch_pub
         if batch.refresh() if final else batch.matching:
-            batch.put(StatusBatch(e.tick, e.time, e.names, tuple(statuses)).encode())
+            batch.put_with(
+                StatusBatch(e.tick, e.time, e.names, statuses).encode(),
+                DecodedStatusBatch(e.names, decoded),
+            )
 
     def _step(self) -> None:
         self._check_routers()

@@ -37,6 +37,12 @@ class Publisher(Protocol):
 
     def put(self, payload: bytes) -> None: ...
 
+    def put_with(self, payload: bytes, carried: Any) -> None:
+        """:meth:`put`, handing in-process subscribers ``carried``, the object that
+        ``payload`` decodes to, so that they need not decode it (:mod:`swarm.carried`).
+        Over Zenoh only the bytes go."""
+        ...
+
     def refresh(self) -> bool: ...
 
     def undeclare(self) -> None: ...
@@ -89,6 +95,9 @@ class _ZenohPublisher:
         self.matching = False
         self._listener = self._pub.declare_matching_listener(self._on_match)
         self.put = self._pub.put
+
+    def put_with(self, payload: bytes, carried: Any) -> None:
+        self._pub.put(payload)  # another process: the bytes are all there is
 
     def _on_match(self, status: zenoh.MatchingStatus) -> None:
         self.matching = status.matching

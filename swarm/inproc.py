@@ -4,7 +4,8 @@ An :class:`InprocNetwork` stands for the Zenoh network; each participant (simula
 agent host, monitor) opens its own :class:`InprocBus` on it, as each process opens its
 own session. Delivery is synchronous on the publisher's thread: a sample is in every
 matching subscriber's inbox when ``put`` returns, and a query's handlers have run when
-``query`` returns. Key expressions match as Zenoh matches them (``*``, ``**``).
+``query`` returns. ``put_with`` hands the subscribers the decoded object as well
+(:mod:`swarm.carried`). Key expressions match as Zenoh matches them (``*``, ``**``).
 
 What it does not model: loss, latency, links and leases. Lockstep needs none of them,
 which is why a seeded lockstep run gives the same results here and over Zenoh.
@@ -13,6 +14,8 @@ which is why a seeded lockstep run gives the same results here and over Zenoh.
 from __future__ import annotations
 
 import itertools
+import logging
+import os
 import threading
 from collections.abc import Sequence
 from functools import lru_cache
@@ -21,7 +24,12 @@ from typing import Any
 import zenoh
 
 from swarm.bus import Entity, QueryHandler
+from swarm.carried import check_carried
 from swarm.transport import Inbound, Inbox
+
+VERIFY_ENV = "SWARM_INPROC_VERIFY"
+
+log = logging.getLogger(__name__)
 
 
 @lru_cache(maxsize=1 << 18)  # pairs of a pattern and a key: 100 robots make ~10^5
@@ -43,7 +51,12 @@ class _Declared:
 class InprocNetwork:
     """The shared registry of every participant's declarations."""
 
-    def __init__(self) -> None:
+    def __init__(self, verify: bool | None = None) -> None:
+        """``verify``: check every carried object against its payload (a test's switch;
+        None: whether ``SWARM_INPROC_VERIFY`` is set)."""
+        self.verify = bool(os.environ.get(VERIFY_ENV)) if verify is None else verify
+        if self.verify:
+            log.info("every carried object is checked against its payload (%s)", VERIFY_ENV)
         self._lock = threading.RLock()
         self._ids = itertools.count()
         self._subscribers: dict[int, tuple[str, Inbox, str]] = {}
@@ -192,6 +205,13 @@ class _InprocPublisher:
         key = self.key
         for sink, tag in self._sinks:
             sink(Inbound(tag, key, payload, True))
+
+    def put_with(self, payload: bytes, carried: Any) -> None:
+        if self._network.verify:
+            check_carried(payload, carried)
+        key = self.key
+        for sink, tag in self._sinks:
+            sink(Inbound(tag, key, payload, True, carried))
 
     def undeclare(self) -> None:
         self._network._remove_publisher(self._pid)

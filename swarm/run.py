@@ -26,6 +26,7 @@ from typing import Any, Protocol
 
 from swarm import __version__
 from swarm.bus import Bus, ZenohBus
+from swarm.carried import DecodedStatusBatch
 from swarm.children import Part, ThreadChild, log_tail, start_child, stop_children
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.cores import placement
@@ -238,7 +239,7 @@ class SwarmRun:
         handler.setFormatter(
             logging.Formatter("%(asctime)s %(threadName)s %(levelname)s %(message)s")
         )
-        for name in ("swarm.sim", "swarm.agent", "swarm.exchange"):
+        for name in ("swarm.sim", "swarm.agent", "swarm.exchange", "swarm.inproc"):
             part_log = logging.getLogger(name)
             part_log.handlers = [handler]
             part_log.setLevel(logging.INFO)
@@ -405,9 +406,17 @@ class SwarmRun:
             return
         try:
             if tag == "status_batch":
-                self._add_statuses(item.key, decode(StatusBatch, item.payload))
+                carried = item.carried  # in process, the simulator's own (swarm.carried)
+                if type(carried) is DecodedStatusBatch:
+                    self._add_statuses(item.key, carried.robots, carried.statuses)
+                else:
+                    batch = decode(StatusBatch, item.payload)
+                    self._add_statuses(item.key, batch.robots, batch.statuses)
             elif tag == "telemetry" and name:
-                self.metrics.add_telemetry(name, decode(Telemetry, item.payload))
+                telemetry = item.carried
+                if type(telemetry) is not Telemetry:
+                    telemetry = decode(Telemetry, item.payload)
+                self.metrics.add_telemetry(name, telemetry)
             elif tag == "event" and name:
                 self.metrics.add_event(name, decode(RobotEvent, item.payload))
             elif tag == "exchange" and name:
@@ -442,15 +451,21 @@ class SwarmRun:
             "telemetry": k.all_telemetry,
         }
 
-    def _add_statuses(self, key: str, batch: StatusBatch) -> None:
-        for name, payload in zip(batch.robots, batch.statuses):
+    def _add_statuses(
+        self, key: str, robots: tuple[str, ...], statuses: tuple[bytes | RobotStatus, ...]
+    ) -> None:
+        """A batch's statuses, encoded or (carried in process) decoded."""
+        for name, status in zip(robots, statuses):
             if name not in self.metrics.robots:
                 self.drops.drop("unknown robot", key, f"no robot {name!r} in this world")
                 continue
-            try:
-                self.metrics.add_status(name, decode(RobotStatus, payload))
-            except MessageError as exc:
-                self.drops.drop("invalid", key, f"{name}: {exc}")
+            if type(status) is not RobotStatus:
+                try:
+                    status = decode(RobotStatus, status)
+                except MessageError as exc:
+                    self.drops.drop("invalid", key, f"{name}: {exc}")
+                    continue
+            self.metrics.add_status(name, status)
 
     # ---- results --------------------------------------------------------------------------
 

@@ -150,6 +150,7 @@ class Inbound(NamedTuple):
     key: str
     payload: bytes
     alive: bool  # False for a liveliness DELETE (or a sample DELETE)
+    carried: Any = None  # in process: what the payload decodes to (see Publisher.put_with)
 
 
 class Inbox:

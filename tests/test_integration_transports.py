@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from swarm.inproc import VERIFY_ENV
 from tests.test_integration_run import numbers, swarm_run
 
 LAYOUTS = {
@@ -23,15 +24,19 @@ LAYOUTS = {
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
+    """In process, every object handed along with a payload (swarm.carried) is checked
+    against the payload as well: a mismatch ends the run."""
     base = tmp_path_factory.mktemp("layouts")
     outs = {}
-    for i, (name, args) in enumerate(LAYOUTS.items()):
-        out = base / str(i)
-        done = swarm_run(
-            out, "--mode", "hybrid", "--duration", "300", "--seed", "3", "--no-plots", *args
-        )
-        assert done.returncode == 0, f"{name}: {done.stderr}"
-        outs[name] = out
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv(VERIFY_ENV, "1")
+        for i, (name, args) in enumerate(LAYOUTS.items()):
+            out = base / str(i)
+            done = swarm_run(
+                out, "--mode", "hybrid", "--duration", "300", "--seed", "3", "--no-plots", *args
+            )
+            assert done.returncode == 0, f"{name}: {done.stderr}"
+            outs[name] = out
     return outs
 
 
@@ -69,6 +74,13 @@ def test_hosted_agents_run_in_one_process_and_log_it(runs):
     inproc_log = (runs["inproc, two agents hosted"] / "logs" / "inproc.log").read_text()
     assert "2 agents for r0, r1 are live" in inproc_log
     assert "agent for r2 is live" in inproc_log
+
+
+def test_the_in_process_runs_checked_what_their_samples_carried(runs):
+    for name, out in runs.items():
+        if name.startswith("inproc"):
+            log = (out / "logs" / "inproc.log").read_text()
+            assert f"every carried object is checked against its payload ({VERIFY_ENV})" in log
 
 
 def test_the_recorder_needs_zenoh(tmp_path):

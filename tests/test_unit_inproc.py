@@ -7,7 +7,7 @@ from swarm.transport import Inbox
 
 
 def _items(inbox: Inbox) -> list[tuple[str, str, bytes, bool]]:
-    return [tuple(i) for i in inbox.drain()]
+    return [(i.tag, i.key, i.payload, i.alive) for i in inbox.drain()]
 
 
 def test_samples_reach_every_matching_subscriber_and_no_other():

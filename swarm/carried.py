@@ -1,0 +1,73 @@
+"""What an in-process sample carries beside its bytes: the object its payload decodes to.
+
+In process, publisher and subscriber share the interpreter, so decoding a payload only
+rebuilds an object that the publisher already had. :meth:`Publisher.put_with` hands that
+object along (:attr:`swarm.transport.Inbound.carried`), as ROS 2's intra-process
+communication hands a message's pointer: the subscriber takes it instead of decoding.
+Over Zenoh only the bytes travel and ``carried`` is None, so every subscriber still reads
+bytes first-hand and checks them.
+
+The contract is the publisher's: the carried object is exactly what the payload decodes
+to, the types of its fields included, and nobody changes it after the put (messages are
+values). :func:`check_carried` tests that; an in-process network checks every carried
+object with it when ``SWARM_INPROC_VERIFY`` is set, which the tests that compare the
+transports' results do (tests/test_integration_transports.py).
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any, NamedTuple
+
+from swarm.messages import Message, MessageError, RobotStatus, StatusBatch, decode
+
+
+class DecodedStatusBatch(NamedTuple):
+    """A :class:`~swarm.messages.StatusBatch` with its statuses decoded."""
+
+    robots: tuple[str, ...]
+    statuses: tuple[RobotStatus, ...]
+
+
+class CarriedMismatch(AssertionError):
+    """A carried object that is not what its payload decodes to: a publisher's bug."""
+
+
+def check_carried(payload: bytes, carried: Any) -> None:
+    """Raise :class:`CarriedMismatch` unless ``carried`` is what ``payload`` decodes to."""
+    try:
+        _check(payload, carried)
+    except MessageError as exc:
+        raise CarriedMismatch(f"the payload of a carried {type(carried).__name__}: {exc}") from None
+
+
+def _check(payload: bytes, carried: Any) -> None:
+    if isinstance(carried, DecodedStatusBatch):
+        batch = decode(StatusBatch, payload)
+        _same(batch.robots, carried.robots, "status_batch.robots")
+        if len(batch.statuses) != len(carried.statuses):
+            raise CarriedMismatch("status_batch: a different number of statuses")
+        for encoded, status in zip(batch.statuses, carried.statuses):
+            _same(decode(RobotStatus, encoded), status, "status_batch.statuses")
+    elif isinstance(carried, Message):
+        _same(decode(type(carried), payload), carried, carried.KIND)
+    else:
+        raise CarriedMismatch(f"{type(carried).__name__} is not a kind that can be carried")
+
+
+def _same(decoded: Any, carried: Any, path: str) -> None:
+    """Equal, and of the same types all the way down (an np.float64 is not a float)."""
+    if type(decoded) is not type(carried):
+        raise CarriedMismatch(
+            f"{path}: {type(carried).__name__} carried, {type(decoded).__name__} decoded"
+        )
+    if isinstance(decoded, Message):
+        for f in fields(decoded):
+            _same(getattr(decoded, f.name), getattr(carried, f.name), f"{path}.{f.name}")
+    elif isinstance(decoded, tuple):
+        if len(decoded) != len(carried):
+            raise CarriedMismatch(f"{path}: {len(carried)} items carried, {len(decoded)} decoded")
+        for k, (a, b) in enumerate(zip(decoded, carried)):
+            _same(a, b, f"{path}[{k}]")
+    elif not (decoded == carried or (decoded != decoded and carried != carried)):
+        raise CarriedMismatch(f"{path}: {carried!r} carried, {decoded!r} decoded")
