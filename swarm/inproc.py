@@ -31,6 +31,10 @@ VERIFY_ENV = "SWARM_INPROC_VERIFY"
 
 log = logging.getLogger(__name__)
 
+# Inbound(...) runs a Python-level __new__ (a namedtuple's); the tuple's own is C: 0.26
+# against 0.11 us, for every sample of every robot at every tick.
+_new = tuple.__new__
+
 
 @lru_cache(maxsize=1 << 18)  # pairs of a pattern and a key: 100 robots make ~10^5
 def _intersects(pattern: str, key: str) -> bool:
@@ -204,14 +208,14 @@ class _InprocPublisher:
     def put(self, payload: bytes) -> None:
         key = self.key
         for sink, tag in self._sinks:
-            sink(Inbound(tag, key, payload, True))
+            sink(_new(Inbound, (tag, key, payload, True, None)))
 
     def put_with(self, payload: bytes, carried: Any) -> None:
         if self._network.verify:
             check_carried(payload, carried)
         key = self.key
         for sink, tag in self._sinks:
-            sink(Inbound(tag, key, payload, True, carried))
+            sink(_new(Inbound, (tag, key, payload, True, carried)))
 
     def undeclare(self) -> None:
         self._network._remove_publisher(self._pid)

@@ -58,3 +58,18 @@ def test_an_unknown_robot_in_a_batch_is_dropped_and_the_others_apply() -> None:
     assert sim.drops.as_dict() == {"unknown robot": 1}
     assert tuple(sim.engine.target[1]) == (0.2, 0.1) and sim.engine.actuator[1]
     assert tuple(sim.engine.target[0]) == (0.0, 0.0)
+
+
+def test_in_process_the_simulator_takes_the_command_a_sample_carries() -> None:
+    sim = driver(3)
+    tick = sim.engine.tick
+    key = KEYS.robot("r2").cmd_vel
+    carried = VelocityCommand(tick, 0.25, -0.5)
+    # The bytes say otherwise: the carried command is what the simulator takes.
+    other = VelocityCommand(tick, 0.1, 0.1).encode()
+    assert sim._handle(Inbound("cmd", key, other, True, carried)) == ("r2",)
+    assert tuple(sim.engine.target[2]) == (0.25, -0.5)
+    # Anything else carried is no command: the bytes are read.
+    assert sim._handle(Inbound("cmd", key, other, True, (tick, 0.3, 0.3))) == ("r2",)
+    assert tuple(sim.engine.target[2]) == (0.1, 0.1)
+    assert sim.drops.total == 0

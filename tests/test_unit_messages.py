@@ -46,6 +46,7 @@ from swarm.messages import (
     decode,
     decode_any,
 )
+from swarm.transport import Inbound
 
 ODOM = Odometry(1.5, 2.0, 3.0, -0.5, 0.25, -0.1)
 SONAR = SonarScan(1.5, (0.5, 5.0, 1.25))
@@ -806,7 +807,37 @@ def test_the_monitor_keeps_the_good_statuses_of_a_batch_and_counts_the_bad_one(t
     good = RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True)
     bad = msgpack.packb({"_v": SCHEMA_VERSION, "_t": "robot_status", "time": float("nan")})
     batch = StatusBatch(10, 1.0, ("r0", "r1", "ghost"), (good.encode(), bad, good.encode()))
-    run._add_statuses("swarm/run/batch/status", decode(StatusBatch, batch.encode()))
+    run._handle(Inbound("status_batch", "swarm/run/batch/status", batch.encode(), True))
     assert run.metrics.robots["r0"].final_status == good
     assert run.metrics.robots["r1"].final_status is None
     assert run.drops.as_dict() == {"invalid": 1, "unknown robot": 1}
+
+
+def test_the_monitor_takes_the_statuses_a_batch_carries_in_process(tmp_path):
+    from swarm.carried import DecodedStatusBatch
+    from swarm.config import load_config
+    from swarm.run import RunOptions, SwarmRun
+
+    run = SwarmRun(load_config("paper"), RunOptions(out=tmp_path, progress=False))
+    good = RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True)
+    robots = ("r0", "ghost")
+    batch = StatusBatch(10, 1.0, robots, (good.encode(), good.encode()))
+    carried = DecodedStatusBatch(robots, (good, good))
+    key = "swarm/run/batch/status"
+    run._handle(Inbound("status_batch", key, batch.encode(), True, carried))
+    assert run.metrics.robots["r0"].final_status is good  # the carried object itself
+    assert run.drops.as_dict() == {"unknown robot": 1}
+
+
+def test_the_monitor_takes_the_telemetry_a_sample_carries_in_process(tmp_path):
+    from swarm.config import load_config
+    from swarm.run import RunOptions, SwarmRun
+
+    run = SwarmRun(load_config("paper"), RunOptions(out=tmp_path, progress=False))
+    sent = decode(Telemetry, SAMPLES["telemetry"].encode())
+    key = run.keys.robot("r1").telemetry
+    run._handle(Inbound("telemetry", key, sent.encode(), True, sent))
+    assert run.metrics.robots["r1"].final_telemetry is sent
+    run._handle(Inbound("telemetry", key, sent.encode(), True, None))  # the bytes, decoded
+    assert run.metrics.robots["r1"].final_telemetry == sent
+    assert run.metrics.robots["r1"].final_telemetry is not sent
