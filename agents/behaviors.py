@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents import behavior_kernels as kernels
-from agents.frame_kernels import DETECTION_WIDTH, kind_code
 from swarm.config import BehaviorConfig
+from swarm.frame_layout import DETECTION_WIDTH, kind_code
 from swarm.messages import Fiducial, SonarGeometry
 
 

@@ -14,20 +14,29 @@ from __future__ import annotations
 
 import numpy as np
 
+from swarm.frame_layout import (  # the output array's layout
+    DEATHS,
+    DETECTION_WIDTH,
+    DETECTIONS,
+    EXACT,
+    HEAD,
+    IN_AREA,
+    LEVELS,
+    LIFETIME,
+    OTHER,
+    POINTS,
+    REFILLING,
+    ROBOT,
+    SONARS,
+    STATION_B,
+    STATION_R,
+    TASK,
+    TICK,
+    TIME,
+    WORKING,
+    X,
+)
 from swarm.jit import compiled
-
-# The output array: the scalars, then the sonar ranges, then the detections, each as
-# (kind code, range, bearing). Booleans are 0.0 or 1.0; the two resources go in
-# RESOURCE_TYPES order.
-TICK, TIME, X, Y, YAW, V, W = 0, 1, 2, 3, 4, 5, 6
-LEVELS, REFILLING, IN_AREA, WORKING, POINTS, LIFETIME, DEATHS = 7, 9, 11, 12, 13, 14, 15
-SONARS, DETECTIONS = 16, 17  # the counts
-HEAD = 18  # where the sonar ranges start
-DETECTION_WIDTH = 3
-
-# Detection kinds as codes: a marker of any other kind is OTHER, which no behaviour seeks.
-STATION_R, STATION_B, TASK, ROBOT, OTHER = 0, 1, 2, 3, 4
-KIND_NAMES = ("station_R", "station_B", "task", "robot")
 
 READ = 0
 NOT_READ = -1  # a form the fast path does not read: decode the frame the slow way
@@ -35,14 +44,9 @@ INVALID = -2  # not a valid frame: the slow way gives the precise error
 
 _MAX_ITEMS = 4096  # swarm.messages._MAX_ITEMS
 _MAX_STR = 256
-_EXACT = 1 << 53  # integers beyond this do not survive float64: the slow way
+_EXACT = EXACT  # integers beyond this do not survive float64: the slow way
 _RESOURCES = 2  # len(RESOURCE_TYPES); agents/frames.py checks it
 _FIELDS = (9, 6, 2, 2, 4, 4, 4)  # frame, odom, sonar, fiducials, fiducial, power, task
-
-
-def kind_code(kind: str) -> float:
-    """A detection kind's code, as :func:`read_sense_frame` writes it."""
-    return float(KIND_NAMES.index(kind)) if kind in KIND_NAMES else float(OTHER)
 
 
 def output_size(payload_length: int) -> int:

@@ -3,7 +3,7 @@
 An agent answers a frame every tick, and building the :class:`~swarm.messages.SenseFrame`
 objects cost most of its tick. A view holds the numbers the agent reads as attributes,
 and the sonar ranges and detections in one float64 array that the compiled behaviours
-read as it is (the layout of :mod:`agents.frame_kernels`). :func:`read_frame` fills it
+read as it is (the layout of :mod:`swarm.frame_layout`). :func:`read_frame` fills it
 from the bytes in one compiled pass; a frame that the pass does not read (another
 encoder's forms) or that is invalid goes through :func:`swarm.messages.decode`, which
 gives the same view or the precise :class:`~swarm.messages.MessageError`.
@@ -14,11 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from agents import frame_kernels as fk
-from swarm.config import RESOURCE_TYPES
+from swarm.frame_layout import frame_array
 from swarm.messages import SCHEMA_VERSION, SenseFrame, decode
-
-if len(RESOURCE_TYPES) != 2:  # the kernels' layout has two levels and two flags
-    raise ImportError("agents.frames reads frames of exactly two resource types")
 
 
 class FrameView:
@@ -78,33 +75,7 @@ class FrameView:
 
 def view_of(frame: SenseFrame) -> FrameView:
     """The view of a decoded frame."""
-    ranges = frame.sonar.ranges
-    detections = frame.fiducials.detections
-    data = np.empty(fk.HEAD + len(ranges) + fk.DETECTION_WIDTH * len(detections))
-    odom, power, task = frame.odom, frame.power, frame.task
-    data[: fk.HEAD] = (
-        float(frame.tick) if abs(frame.tick) < 2**53 else 0.0,
-        frame.time,
-        odom.x,
-        odom.y,
-        odom.yaw,
-        odom.v,
-        odom.w,
-        *power.levels,
-        *power.refilling,
-        task.in_area,
-        task.working,
-        task.points,
-        frame.lifetime,
-        float(frame.deaths) if abs(frame.deaths) < 2**53 else 0.0,
-        len(ranges),
-        len(detections),
-    )
-    data[fk.HEAD : fk.HEAD + len(ranges)] = ranges
-    rows = data[fk.HEAD + len(ranges) :].reshape(-1, fk.DETECTION_WIDTH)
-    for row, d in zip(rows, detections):
-        row[:] = (fk.kind_code(d.kind), d.range, d.bearing)
-    return FrameView(data, frame.tick, frame.deaths)
+    return FrameView(frame_array(frame), frame.tick, frame.deaths)
 
 
 FAST_MAX_BYTES = 1 << 16  # a frame of the paper's world is about 400 bytes

@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from agents import checkpoint
 from agents.behaviors import Sonars
 from agents.core import AgentCore, AgentOutput, agent_rng
@@ -328,7 +330,8 @@ class AgentHost(StopOnSignal):
             if self.ended:
                 return
             if item.tag == "sense":
-                self._take_frame(self._by_sense_key.get(item.key), item.key, item.payload)
+                agent = self._by_sense_key.get(item.key)
+                self._take_frame(agent, item.key, item.payload, item.carried)
             elif item.tag == "batch":
                 self._take_batch(item)
             elif item.tag == "world" and self._world_ended(item.payload):
@@ -370,17 +373,23 @@ class AgentHost(StopOnSignal):
             log.info("a simulator is back; %s carries on", self.host_name)
             self.sim_gone = False
 
-    def _take_frame(self, agent: _Agent | None, key: str, payload: bytes) -> None:
+    def _take_frame(
+        self, agent: _Agent | None, key: str, payload: bytes, layout: object = None
+    ) -> None:
         """Keep the newest frame of ``agent``'s robot: when a host falls behind the
         real-time clock, older frames are history. In lockstep there is never more than
-        one."""
+        one. ``layout``: in process, the frame as the simulator laid it out (what
+        ``read_frame`` would give; swarm.carried)."""
         if agent is None or agent.core is None:
             return
-        try:
-            frame = read_frame(payload)
-        except MessageError as exc:
-            self.drops.drop("invalid", key, str(exc))
-            return
+        if type(layout) is np.ndarray:
+            frame = FrameView(layout)
+        else:
+            try:
+                frame = read_frame(payload)
+            except MessageError as exc:
+                self.drops.drop("invalid", key, str(exc))
+                return
         if frame.sonar_count != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return

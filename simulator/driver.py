@@ -31,6 +31,7 @@ from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import DecodedStatusBatch
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
+from swarm.frame_layout import EXACT
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
     Clock,
@@ -350,10 +351,18 @@ class SimDriver(StopOnSignal):
         """The tick's frames first, the agents' work waits on them; then the rest, which
         the simulator publishes while the agents answer (on another core)."""
         e = self.engine
-        frames = e.encoded_frames()
-        for face, frame in zip(self.faces, frames):
-            if face.sense.matching:
-                face.sense.put(frame)
+        # In process, each frame goes with its layout, which the agent takes instead of
+        # reading the bytes (swarm.carried); a tick beyond float64's integers, never.
+        carry = bool(self.faces) and self.faces[0].sense.carries and e.tick < EXACT
+        frames, layouts = e.frames_and_layouts(carry)
+        if carry:
+            for face, frame, layout in zip(self.faces, frames, layouts):
+                if face.sense.matching:
+                    face.sense.put_with(frame, layout)
+        else:
+            for face, frame in zip(self.faces, frames):
+                if face.sense.matching:
+                    face.sense.put(frame)
         self._tick_frames = (e.tick, e.time, frames)
         if self.batch_pub.matching:
             self.batch_pub.put(self._batch_of_tick())

@@ -666,6 +666,11 @@ class Engine:
         """Every robot's encoded :meth:`sense` frame: the sensors read and the frames
         written in one compiled call (:func:`simulator.frames.sense_and_encode_frames`),
         which is what :meth:`sense_arrays` reads, frame for frame."""
+        return self.frames_and_layouts(False)[0]
+
+    def frames_and_layouts(self, layouts: bool) -> tuple[list[bytes], list[np.ndarray]]:
+        """:meth:`encoded_frames`, and with ``layouts`` each frame in the layout of
+        :mod:`swarm.frame_layout` as well (what an agent reads the bytes into)."""
         counts = np.array(
             [(life.life_steps, life.work_steps, life.deaths) for life in self.lives],
             dtype=np.int64,
@@ -682,6 +687,7 @@ class Engine:
             counts,
             (cfg.dt, cfg.task_area.points_per_s * cfg.dt),  # Life's lifetime and points
             self._frame_buffer,
+            layouts,
         )
 
     def status(self, i: int) -> RobotStatus:

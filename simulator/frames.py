@@ -18,6 +18,7 @@ import msgpack
 import numpy as np
 
 from simulator import kernels, step_kernels
+from swarm import frame_layout as fl
 from swarm.config import RESOURCE_TYPES
 from swarm.jit import compiled
 from swarm.messages import SCHEMA_VERSION, SenseFrame
@@ -49,6 +50,7 @@ class FrameLayout:
         self.marker_heads = np.concatenate([np.zeros(0, np.uint8), *heads])
         self.marker_starts = np.cumsum([0] + [len(h) for h in heads]).astype(np.int64)
         self.robot_head = _head(["robot", -1, 0.0, 0.0], _DETECTION_TAIL)
+        self.marker_codes = np.array([fl.kind_code(kind) for kind, _ in markers], dtype=float)
 
 
 @compiled
@@ -158,9 +160,13 @@ def _encode(
     big: bool,
     buf: np.ndarray,
     offsets: np.ndarray,
-) -> int:
+    marker_codes: np.ndarray,
+    view_offsets: np.ndarray,
+) -> tuple[int, np.ndarray]:
     """The frames into ``buf``, robot i's from ``offsets[i]`` to ``offsets[i + 1]``: the
-    length written, or minus the room needed if ``buf`` has less."""
+    length written, or minus the room needed if ``buf`` has less. And, unless
+    ``view_offsets`` is empty, the same frames in the layout of :mod:`swarm.frame_layout`,
+    robot i's from ``view_offsets[i]`` to ``view_offsets[i + 1]`` of the array returned."""
     n, sonars = sonar.shape
     markers = marker_range.shape[1]
     resource_count = levels.shape[1]
@@ -171,7 +177,29 @@ def _encode(
     fixed = len(header) + len(resources) + 40 * 9 + 9 * sonars + 10 * resource_count + 40
     size = n * fixed + (n * markers + len(seen_i)) * detection
     if size > len(buf):
-        return -size
+        return -size, np.empty(0)
+    views = _layouts(
+        tick,
+        time,
+        pose,
+        motor,
+        sonar,
+        markers_seen,
+        marker_range,
+        marker_bearing,
+        seen_i,
+        seen_range,
+        seen_bearing,
+        levels,
+        refilling,
+        in_task,
+        actuator,
+        lifetime,
+        points,
+        deaths,
+        marker_codes,
+        view_offsets,
+    )
     scratch = np.empty(1, dtype=np.float64)
     p = 0
     row = 0  # next row of the robots seen (sorted by the robot that sees)
@@ -227,7 +255,87 @@ def _encode(
         p = _put_float(buf, p, lifetime[i], scratch, big)
         p = _put_int(buf, p, deaths[i])
     offsets[n] = p
-    return p
+    return p, views
+
+
+@compiled
+def _layouts(
+    tick: int,
+    time: float,
+    pose: np.ndarray,
+    motor: np.ndarray,
+    sonar: np.ndarray,
+    markers_seen: np.ndarray,
+    marker_range: np.ndarray,
+    marker_bearing: np.ndarray,
+    seen_i: np.ndarray,
+    seen_range: np.ndarray,
+    seen_bearing: np.ndarray,
+    levels: np.ndarray,
+    refilling: np.ndarray,
+    in_task: np.ndarray,
+    actuator: np.ndarray,
+    lifetime: np.ndarray,
+    points: np.ndarray,
+    deaths: np.ndarray,
+    marker_codes: np.ndarray,
+    view_offsets: np.ndarray,
+) -> np.ndarray:
+    """What :func:`_encode` writes, in the layout (:mod:`swarm.frame_layout`) that an
+    agent reads the bytes into: the same numbers, field for field. Empty if
+    ``view_offsets`` is."""
+    if len(view_offsets) == 0:
+        return np.empty(0)
+    n, sonars = sonar.shape
+    markers = marker_range.shape[1]
+    total = 0
+    row = 0
+    for i in range(n):
+        view_offsets[i] = total
+        total += fl.HEAD + sonars
+        for j in range(markers):
+            if markers_seen[i, j]:
+                total += fl.DETECTION_WIDTH
+        while row < len(seen_i) and seen_i[row] == i:
+            total += fl.DETECTION_WIDTH
+            row += 1
+    view_offsets[n] = total
+    out = np.empty(total)
+    row = 0
+    for i in range(n):
+        v = view_offsets[i]
+        out[v + fl.TICK] = float(tick)
+        out[v + fl.TIME] = time
+        for k in range(3):
+            out[v + fl.X + k] = pose[i, k]
+        out[v + fl.V] = motor[i, 0]
+        out[v + fl.W] = motor[i, 1]
+        for k in range(2):
+            out[v + fl.LEVELS + k] = levels[i, k]
+            out[v + fl.REFILLING + k] = 1.0 if refilling[i, k] else 0.0
+        out[v + fl.IN_AREA] = 1.0 if in_task[i] else 0.0
+        out[v + fl.WORKING] = 1.0 if in_task[i] and actuator[i] else 0.0
+        out[v + fl.POINTS] = points[i]
+        out[v + fl.LIFETIME] = lifetime[i]
+        out[v + fl.DEATHS] = float(deaths[i])
+        out[v + fl.SONARS] = float(sonars)
+        for k in range(sonars):
+            out[v + fl.HEAD + k] = sonar[i, k]
+        d = v + fl.HEAD + sonars
+        for j in range(markers):
+            if markers_seen[i, j]:
+                out[d] = marker_codes[j]
+                out[d + 1] = marker_range[i, j]
+                out[d + 2] = marker_bearing[i, j]
+                d += fl.DETECTION_WIDTH
+        while row < len(seen_i) and seen_i[row] == i:
+            out[d] = float(fl.ROBOT)
+            out[d + 1] = seen_range[row]
+            out[d + 2] = seen_bearing[row]
+            d += fl.DETECTION_WIDTH
+            row += 1
+        out[v + fl.DETECTIONS] = float((d - v - fl.HEAD - sonars) // fl.DETECTION_WIDTH)
+    return out
 
 
 @partial(compiled, depends_on=(kernels, step_kernels))
@@ -264,7 +372,9 @@ def _sense_and_encode(
     big: bool,
     buf: np.ndarray,
     offsets: np.ndarray,
-) -> int:
+    marker_codes: np.ndarray,
+    view_offsets: np.ndarray,
+) -> tuple[int, np.ndarray]:
     """The sensors (:func:`simulator.kernels.sense`, the task area and the field of view,
     as :meth:`Engine.sense_arrays` calls them) and :func:`_encode`, in one call. A
     robot's lifetime and points are its ``counts`` (steps alive, steps worked, deaths)
@@ -320,6 +430,8 @@ def _sense_and_encode(
         big,
         buf,
         offsets,
+        marker_codes,
+        view_offsets,
     )
 
 
@@ -330,6 +442,8 @@ class FrameBuffer:
     def __init__(self, robots: int, size: int = 4096) -> None:
         self.buf = np.empty(size, dtype=np.uint8)
         self.offsets = np.empty(robots + 1, dtype=np.int64)
+        self.layout_offsets = np.empty(robots + 1, dtype=np.int64)
+        self.no_layouts = np.empty(0, dtype=np.int64)
 
     def grow(self, size: int) -> None:
         self.buf = np.empty(max(size, 2 * len(self.buf)), dtype=np.uint8)
@@ -346,16 +460,21 @@ def sense_and_encode_frames(
     counts: np.ndarray,
     scales: tuple[float, float],
     out: FrameBuffer,
-) -> list[bytes]:
+    layouts: bool = False,
+) -> tuple[list[bytes], list[np.ndarray]]:
     """Every robot's encoded frame, its sensors read in the same compiled call: the
     frames of :meth:`Engine.sense_arrays`' readings, with one call instead of four.
     ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
     ``readings`` are the motor, levels, refilling and actuator arrays, all C-contiguous;
     ``counts`` (N, 3) int64 each robot's steps alive, steps worked and deaths, which
-    ``scales`` (dt, points per step) turn into its lifetime and points."""
+    ``scales`` (dt, points per step) turn into its lifetime and points.
+
+    With ``layouts``, also each frame in the layout an agent reads it into
+    (:mod:`swarm.frame_layout`), for in-process samples to carry; new arrays at every
+    call, as an agent keeps its last frame."""
     size = -1
     while size < 0:
-        size = _sense_and_encode(
+        size, flat = _sense_and_encode(
             pos,
             yaw,
             *sensing,
@@ -372,10 +491,16 @@ def sense_and_encode_frames(
             _BIG_ENDIAN,
             out.buf,
             out.offsets,
+            layout.marker_codes,
+            out.layout_offsets if layouts else out.no_layouts,
         )
         if size < 0:  # read again into more room: the same, a pure function of the state
             out.grow(-size)
-    return _split(out.buf, out.offsets, size)
+    frames = _split(out.buf, out.offsets, size)
+    if not layouts:
+        return frames, []
+    bounds = out.layout_offsets.tolist()
+    return frames, [flat[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)]
 
 
 def _split(buf: np.ndarray, offsets: np.ndarray, size: int) -> list[bytes]:
@@ -409,5 +534,8 @@ def warm_up() -> None:
     pos, yaw = np.array([[1.0, 1.0], [1.5, 1.2]]), np.zeros(2)
     counts = np.zeros((2, 3), dtype=np.int64)
     out = FrameBuffer(2, 16)  # too small: the call that grows it is compiled too
-    sense_and_encode_frames(layout, sensing, 0, 0.0, pos, yaw, readings, counts, (0.1, 0.1), out)
+    for layouts in (False, True):
+        sense_and_encode_frames(
+            layout, sensing, 0, 0.0, pos, yaw, readings, counts, (0.1, 0.1), out, layouts
+        )
     _warm = True

@@ -34,6 +34,7 @@ class Publisher(Protocol):
 
     key: str
     matching: bool
+    carries: bool  # put_with hands the subscribers the object (in process only)
 
     def put(self, payload: bytes) -> None: ...
 
@@ -93,6 +94,7 @@ class _ZenohPublisher:
             key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
         )
         self.matching = False
+        self.carries = False
         self._listener = self._pub.declare_matching_listener(self._on_match)
         self.put = self._pub.put
 

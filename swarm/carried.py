@@ -7,6 +7,10 @@ communication hands a message's pointer: the subscriber takes it instead of deco
 Over Zenoh only the bytes travel and ``carried`` is None, so every subscriber still reads
 bytes first-hand and checks them.
 
+What is carried: a Message for a message's payload; a :class:`DecodedStatusBatch` for a
+status batch; and for a sense frame, the frame in the layout that an agent reads it into
+(:mod:`swarm.frame_layout`), which the simulator's encoder writes beside the bytes.
+
 The contract is the publisher's: the carried object is exactly what the payload decodes
 to, the types of its fields included, and nobody changes it after the put (messages are
 values). :func:`check_carried` tests that; an in-process network checks every carried
@@ -19,7 +23,10 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any, NamedTuple
 
-from swarm.messages import Message, MessageError, RobotStatus, StatusBatch, decode
+import numpy as np
+
+from swarm.frame_layout import frame_array
+from swarm.messages import Message, MessageError, RobotStatus, SenseFrame, StatusBatch, decode
 
 
 class DecodedStatusBatch(NamedTuple):
@@ -49,6 +56,15 @@ def _check(payload: bytes, carried: Any) -> None:
             raise CarriedMismatch("status_batch: a different number of statuses")
         for encoded, status in zip(batch.statuses, carried.statuses):
             _same(decode(RobotStatus, encoded), status, "status_batch.statuses")
+    elif isinstance(carried, np.ndarray):
+        expected = frame_array(decode(SenseFrame, payload))
+        if carried.dtype != expected.dtype or carried.shape != expected.shape:
+            raise CarriedMismatch(
+                f"sense: a layout of {carried.dtype} {carried.shape} carried, "
+                f"{expected.dtype} {expected.shape} decoded"
+            )
+        if carried.tobytes() != expected.tobytes():
+            raise CarriedMismatch("sense: the layout carried differs from the frame decoded")
     elif isinstance(carried, Message):
         _same(decode(type(carried), payload), carried, carried.KIND)
     else:

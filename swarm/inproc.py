@@ -189,6 +189,8 @@ class _InprocPublisher:
     """Its subscribers are kept up to date by the network (see
     :meth:`InprocNetwork._subscriptions_changed`)."""
 
+    carries = True
+
     def __init__(
         self, key: str, targets: list[tuple[Inbox, str]], pid: int, network: InprocNetwork
     ) -> None:

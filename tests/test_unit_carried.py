@@ -136,3 +136,20 @@ def test_over_zenoh_only_the_bytes_go():
     finally:
         talker.close()
         listener.close()
+
+
+def test_a_frame_carries_its_layout_bit_for_bit():
+    from simulator.engine import Engine
+    from swarm.config import load_config
+
+    engine = Engine(load_config("paper", robots=3).world, 1)
+    engine.step()
+    frames, layouts = engine.frames_and_layouts(True)
+    for payload, layout in zip(frames, layouts):
+        check_carried(payload, layout)
+    payload, layout = frames[0], layouts[0]
+    changed = layout.copy()
+    changed[2] = np.nextafter(changed[2], 10.0)  # x, one ulp away
+    for wrong in (changed, layout[:-1], layout.astype(np.float32), layouts[1]):
+        with pytest.raises(CarriedMismatch):
+            check_carried(payload, wrong)

@@ -379,3 +379,40 @@ def test_encoded_frames_are_the_sense_frames_encoded(robots):
     assert seen_robot > 0 or robots == 1
     assert all(life.deaths >= 1 for life in engine.lives)
     assert len(engine._frame_buffer.buf) >= sum(map(len, frames))
+
+
+@pytest.mark.parametrize("robots", [1, 3, 20])
+def test_the_layouts_beside_the_frames_are_the_frames_as_an_agent_reads_them(robots):
+    """In process a sample carries its frame's layout, which the agent takes instead of
+    reading the bytes: bit for bit the layout of the decoded frame and of the agent's
+    own reading, in every kind of state, and the bytes are those written without it."""
+    from agents.frames import read_frame
+    from swarm.frame_layout import DETECTIONS, frame_array
+    from swarm.messages import SenseFrame, decode
+
+    cfg = load_config("paper", robots=robots)
+    engine = Engine(cfg.world, 3)
+    rng = np.random.default_rng(4)
+    everyone = np.arange(robots)
+    detections = deaths = 0
+    for k in range(300):
+        if k == 100:
+            engine.resources.levels[:] = 0.001  # every robot dies and restarts
+        engine.commands(everyone, rng.uniform(-0.2, 0.5, robots), rng.uniform(-1, 1, robots))
+        for i in range(robots):
+            engine.set_actuator(i, bool(rng.integers(2)))
+        deaths += sum(event.event == "death" for _, event in engine.step())
+        frames, layouts = engine.frames_and_layouts(True)
+        assert frames == engine.encoded_frames()
+        assert len(layouts) == robots
+        for payload, layout in zip(frames, layouts):
+            expected = frame_array(decode(SenseFrame, payload))
+            assert layout.dtype == np.float64 and layout.shape == expected.shape
+            assert layout.tobytes() == expected.tobytes()
+            assert read_frame(payload).data[: len(expected)].tobytes() == expected.tobytes()
+            detections += int(layout[DETECTIONS])
+        before = [layout.copy() for layout in layouts]
+        engine.frames_and_layouts(True)  # an agent keeps its last frame: new arrays
+        assert all(np.array_equal(a, b) for a, b in zip(before, layouts))
+    assert detections > 0 and deaths >= robots
+    assert engine.frames_and_layouts(False)[1] == []
