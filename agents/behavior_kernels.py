@@ -11,11 +11,17 @@ that a seeded run gives the same numbers as it did when the behaviours were Pyth
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import numpy as np
 
 from agents import frame_kernels as fk
+from swarm import frame_layout
 from swarm.jit import compiled
+
+# Kernels that read the frame's layout: its constants are compiled in, so their cache
+# goes when swarm/frame_layout.py changes (numba sees only this file).
+_layout_kernel = partial(compiled, depends_on=(frame_layout,))
 
 # The gains (fields of swarm.config.BehaviorConfig) in the order of the kernels' array.
 GAINS = (
@@ -70,7 +76,7 @@ def nearest(detections: np.ndarray, kind: float) -> int:
     return best
 
 
-@compiled
+@_layout_kernel
 def steer(
     goal: int,
     detections: np.ndarray,
@@ -123,7 +129,7 @@ def steer(
     return v, w
 
 
-@compiled
+@_layout_kernel
 def behave(
     frame: np.ndarray, action: int, sonar_cos: np.ndarray, sonar_sin: np.ndarray, gains: np.ndarray
 ) -> tuple[float, float, bool]:

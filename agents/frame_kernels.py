@@ -12,8 +12,11 @@ Every byte is bounds-checked before it is read: a received payload may be anythi
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
+from swarm import frame_layout
 from swarm.frame_layout import (  # the output array's layout
     DEATHS,
     DETECTION_WIDTH,
@@ -44,8 +47,7 @@ INVALID = -2  # not a valid frame: the slow way gives the precise error
 
 _MAX_ITEMS = 4096  # swarm.messages._MAX_ITEMS
 _MAX_STR = 256
-_EXACT = EXACT  # integers beyond this do not survive float64: the slow way
-_RESOURCES = 2  # len(RESOURCE_TYPES); agents/frames.py checks it
+_RESOURCES = 2  # len(RESOURCE_TYPES); swarm/frame_layout.py checks it
 _FIELDS = (9, 6, 2, 2, 4, 4, 4)  # frame, odom, sonar, fiducials, fiducial, power, task
 
 
@@ -100,7 +102,7 @@ def _integer(buf: bytes, p: int) -> tuple[int, int, int]:
         x = _uint(buf, p + 1, size)
         if signed and size < 8 and x >= 1 << (8 * size - 1):
             x -= 1 << (8 * size)
-        if x > _EXACT or x < -_EXACT:
+        if x > EXACT or x < -EXACT:
             return NOT_READ, 0, p
         return READ, x, p + 1 + size
     if b == 0xCA or b == 0xCB or b == 0xC2 or b == 0xC3 or b == 0xC0 or 0xA0 <= b <= 0xBF:
@@ -224,7 +226,7 @@ def _envelope(buf: bytes, schema_version: int) -> tuple[int, int]:
     return READ, end
 
 
-@compiled
+@partial(compiled, depends_on=(frame_layout,))  # its constants are compiled in
 def read_sense_frame(buf: bytes, out: np.ndarray, schema_version: int) -> int:  # noqa: C901
     """Read a sense frame's bytes into ``out`` (at least :func:`output_size` long):
     READ, NOT_READ or INVALID. One pass, field by field."""

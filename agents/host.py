@@ -374,7 +374,7 @@ class AgentHost(StopOnSignal):
             self.sim_gone = False
 
     def _take_frame(
-        self, agent: _Agent | None, key: str, payload: bytes, layout: object = None
+        self, agent: _Agent | None, key: str, payload: bytes, layout: np.ndarray | None = None
     ) -> None:
         """Keep the newest frame of ``agent``'s robot: when a host falls behind the
         real-time clock, older frames are history. In lockstep there is never more than

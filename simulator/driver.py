@@ -418,7 +418,7 @@ class SimDriver(StopOnSignal):
         if batch.refresh() if final else batch.matching:
             batch.put_with(
                 StatusBatch(e.tick, e.time, e.names, statuses).encode(),
-                DecodedStatusBatch(e.names, decoded),
+                DecodedStatusBatch(e.tick, e.time, e.names, decoded),
             )
 
     def _step(self) -> None:

@@ -283,7 +283,9 @@ def _layouts(
 ) -> np.ndarray:
     """What :func:`_encode` writes, in the layout (:mod:`swarm.frame_layout`) that an
     agent reads the bytes into: the same numbers, field for field. Empty if
-    ``view_offsets`` is."""
+    ``view_offsets`` is. The tick and the deaths go as floats: the driver carries no
+    layout of a tick beyond 2**53, and deaths never get there (one a second for 285
+    million years)."""
     if len(view_offsets) == 0:
         return np.empty(0)
     n, sonars = sonar.shape
@@ -338,7 +340,7 @@ def _layouts(
     return out
 
 
-@partial(compiled, depends_on=(kernels, step_kernels))
+@partial(compiled, depends_on=(kernels, step_kernels, fl))  # fl: _layouts' constants
 def _sense_and_encode(
     pos: np.ndarray,
     yaw: np.ndarray,

@@ -32,6 +32,8 @@ from swarm.messages import Message, MessageError, RobotStatus, SenseFrame, Statu
 class DecodedStatusBatch(NamedTuple):
     """A :class:`~swarm.messages.StatusBatch` with its statuses decoded."""
 
+    tick: int
+    time: float
     robots: tuple[str, ...]
     statuses: tuple[RobotStatus, ...]
 
@@ -51,6 +53,8 @@ def check_carried(payload: bytes, carried: Any) -> None:
 def _check(payload: bytes, carried: Any) -> None:
     if isinstance(carried, DecodedStatusBatch):
         batch = decode(StatusBatch, payload)
+        _same(batch.tick, carried.tick, "status_batch.tick")
+        _same(batch.time, carried.time, "status_batch.time")
         _same(batch.robots, carried.robots, "status_batch.robots")
         if len(batch.statuses) != len(carried.statuses):
             raise CarriedMismatch("status_batch: a different number of statuses")

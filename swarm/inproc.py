@@ -58,7 +58,9 @@ class InprocNetwork:
     def __init__(self, verify: bool | None = None) -> None:
         """``verify``: check every carried object against its payload (a test's switch;
         None: whether ``SWARM_INPROC_VERIFY`` is set)."""
-        self.verify = bool(os.environ.get(VERIFY_ENV)) if verify is None else verify
+        if verify is None:
+            verify = os.environ.get(VERIFY_ENV, "").lower() not in ("", "0", "false", "no")
+        self.verify = verify
         if self.verify:
             log.info("every carried object is checked against its payload (%s)", VERIFY_ENV)
         self._lock = threading.RLock()

@@ -50,7 +50,7 @@ def test_what_a_payload_decodes_to_passes():
     command = VelocityCommand(5, 0.2, -0.1)
     check_carried(velocity_bytes(command), command)
     statuses = (status(1.0), status(2.0))
-    check_carried(status_batch(statuses), DecodedStatusBatch(("r0", "r1"), statuses))
+    check_carried(status_batch(statuses), DecodedStatusBatch(30, 3.0, ("r0", "r1"), statuses))
 
 
 @pytest.mark.parametrize(
@@ -73,9 +73,11 @@ def test_a_status_batch_must_carry_its_robots_and_statuses():
     statuses = (status(1.0), status(2.0))
     payload = status_batch(statuses)
     for carried in (
-        DecodedStatusBatch(("r0", "r2"), statuses),
-        DecodedStatusBatch(("r0", "r1"), (statuses[0], status(2.5))),
-        DecodedStatusBatch(("r0",), statuses[:1]),
+        DecodedStatusBatch(30, 3.0, ("r0", "r2"), statuses),
+        DecodedStatusBatch(30, 3.0, ("r0", "r1"), (statuses[0], status(2.5))),
+        DecodedStatusBatch(30, 3.0, ("r0",), statuses[:1]),
+        DecodedStatusBatch(31, 3.0, ("r0", "r1"), statuses),
+        DecodedStatusBatch(30, 3.1, ("r0", "r1"), statuses),
     ):
         with pytest.raises(CarriedMismatch):
             check_carried(payload, carried)
@@ -109,10 +111,12 @@ def test_a_checking_network_refuses_a_wrong_carried_object_before_anyone_gets_it
 
 
 def test_the_switch_is_the_environment_variable(monkeypatch):
-    monkeypatch.setenv("SWARM_INPROC_VERIFY", "1")
-    assert InprocNetwork().verify
+    for value, on in (("1", True), ("yes", True), ("0", False), ("false", False), ("", False)):
+        monkeypatch.setenv("SWARM_INPROC_VERIFY", value)
+        assert InprocNetwork().verify is on, value
     monkeypatch.delenv("SWARM_INPROC_VERIFY")
     assert not InprocNetwork().verify
+    assert InprocNetwork(verify=True).verify
 
 
 def test_over_zenoh_only_the_bytes_go():

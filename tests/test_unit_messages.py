@@ -822,7 +822,7 @@ def test_the_monitor_takes_the_statuses_a_batch_carries_in_process(tmp_path):
     good = RobotStatus(1.0, True, 1.0, 0.0, 0, 0.0, 1.0, 2.0, 0.1, (0.5, 0.6), True)
     robots = ("r0", "ghost")
     batch = StatusBatch(10, 1.0, robots, (good.encode(), good.encode()))
-    carried = DecodedStatusBatch(robots, (good, good))
+    carried = DecodedStatusBatch(10, 1.0, robots, (good, good))
     key = "swarm/run/batch/status"
     run._handle(Inbound("status_batch", key, batch.encode(), True, carried))
     assert run.metrics.robots["r0"].final_status is good  # the carried object itself

@@ -387,14 +387,16 @@ def test_the_layouts_beside_the_frames_are_the_frames_as_an_agent_reads_them(rob
     reading the bytes: bit for bit the layout of the decoded frame and of the agent's
     own reading, in every kind of state, and the bytes are those written without it."""
     from agents.frames import read_frame
-    from swarm.frame_layout import DETECTIONS, frame_array
+    from swarm.frame_layout import DETECTION_WIDTH, DETECTIONS, HEAD, ROBOT, SONARS, frame_array
     from swarm.messages import SenseFrame, decode
 
     cfg = load_config("paper", robots=robots)
     engine = Engine(cfg.world, 3)
     rng = np.random.default_rng(4)
     everyone = np.arange(robots)
-    detections = deaths = 0
+    detections = robots_seen = deaths = 0
+    # The last tick's layouts and their copies, as an agent keeps its last frame.
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
     for k in range(300):
         if k == 100:
             engine.resources.levels[:] = 0.001  # every robot dies and restarts
@@ -411,8 +413,12 @@ def test_the_layouts_beside_the_frames_are_the_frames_as_an_agent_reads_them(rob
             assert layout.tobytes() == expected.tobytes()
             assert read_frame(payload).data[: len(expected)].tobytes() == expected.tobytes()
             detections += int(layout[DETECTIONS])
-        before = [layout.copy() for layout in layouts]
-        engine.frames_and_layouts(True)  # an agent keeps its last frame: new arrays
-        assert all(np.array_equal(a, b) for a, b in zip(before, layouts))
+            start = HEAD + int(layout[SONARS])
+            robots_seen += int((layout[start::DETECTION_WIDTH] == ROBOT).sum())
+        for old, copy in kept:  # a tick later, the arrays of the last are as they were
+            assert np.array_equal(old, copy)
+            assert not any(np.shares_memory(old, layout) for layout in layouts)
+        kept = [(layout, layout.copy()) for layout in layouts]
     assert detections > 0 and deaths >= robots
+    assert robots_seen > 0 or robots == 1
     assert engine.frames_and_layouts(False)[1] == []
