@@ -477,7 +477,7 @@ class AgentHost(StopOnSignal):
         for agent, frame, out in answers:
             if out.telemetry is not None:
                 out.telemetry.dropped = self.drops.total
-                agent.telemetry.put_with(out.telemetry.encode(), out.telemetry)
+                agent.telemetry.put_carried(out.telemetry, out.telemetry.encode)
             if agent.checkpoint is not None:
                 if agent.checkpoint_time is None:
                     agent.checkpoint_time = frame.time

@@ -410,15 +410,21 @@ class SimDriver(StopOnSignal):
         ``final``: at the end of the world, asking the transport who does, now."""
         e = self.engine
         decoded = tuple([e.status(i) for i in range(len(self.faces))])
-        statuses = tuple([status.encode() for status in decoded])
-        for face, status in zip(self.faces, statuses):
+        encoded: list[tuple[bytes, ...]] = []  # made once, if anybody needs the bytes
+
+        def statuses() -> tuple[bytes, ...]:
+            if not encoded:
+                encoded.append(tuple([status.encode() for status in decoded]))
+            return encoded[0]
+
+        for i, face in enumerate(self.faces):
             if face.status.refresh() if final else face.status.matching:
-                face.status.put(status)
+                face.status.put(statuses()[i])
         batch = self.status_batch_pub
         if batch.refresh() if final else batch.matching:
-            batch.put_with(
-                StatusBatch(e.tick, e.time, e.names, statuses).encode(),
+            batch.put_carried(
                 DecodedStatusBatch(e.tick, e.time, e.names, decoded),
+                lambda: StatusBatch(e.tick, e.time, e.names, statuses()).encode(),
             )
 
     def _step(self) -> None:

@@ -44,6 +44,12 @@ class Publisher(Protocol):
         Over Zenoh only the bytes go."""
         ...
 
+    def put_carried(self, carried: Any, encode: Callable[[], bytes]) -> None:
+        """:meth:`put_with` of ``encode()``, which runs only if somebody needs the bytes:
+        over Zenoh always; in process only for a subscriber that does not take carried
+        objects (:meth:`Inbox.takes_carried`), or to check them."""
+        ...
+
     def refresh(self) -> bool: ...
 
     def undeclare(self) -> None: ...
@@ -100,6 +106,9 @@ class _ZenohPublisher:
 
     def put_with(self, payload: bytes, carried: Any) -> None:
         self._pub.put(payload)  # another process: the bytes are all there is
+
+    def put_carried(self, carried: Any, encode: Callable[[], bytes]) -> None:
+        self._pub.put(encode())
 
     def _on_match(self, status: zenoh.MatchingStatus) -> None:
         self.matching = status.matching

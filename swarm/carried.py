@@ -11,6 +11,10 @@ What is carried: a Message for a message's payload; a :class:`DecodedStatusBatch
 status batch; and for a sense frame, the frame in the layout that an agent reads it into
 (:mod:`swarm.frame_layout`), which the simulator's encoder writes beside the bytes.
 
+A subscriber whose inbox takes a tag's carried objects (``Inbox(carried=...)``) may get
+no bytes at all in process: :meth:`Publisher.put_carried` makes them only if another
+subscriber reads them, or to check them.
+
 The contract is the publisher's: the carried object is exactly what the payload decodes
 to, the types of its fields included, and nobody changes it after the put (messages are
 values). :func:`check_carried` tests that; an in-process network checks every carried

@@ -17,7 +17,7 @@ import itertools
 import logging
 import os
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import Any
 
@@ -204,6 +204,9 @@ class _InprocPublisher:
     def deliver_to(self, targets: list[tuple[Inbox, str]]) -> None:
         """From now on, samples go to these subscribers: a new list, as a put may be on."""
         self._sinks = [(inbox.sink(tag), tag) for inbox, tag in targets]
+        self._bytes_read = self._network.verify or not all(
+            inbox.takes_carried(tag) for inbox, tag in targets
+        )
         self.matching = bool(targets)
 
     def refresh(self) -> bool:
@@ -220,6 +223,10 @@ class _InprocPublisher:
         key = self.key
         for sink, tag in self._sinks:
             sink(_new(Inbound, (tag, key, payload, True, carried)))
+
+    def put_carried(self, carried: Any, encode: Callable[[], bytes]) -> None:
+        """The bytes only for a subscriber that reads them; the others get b""."""
+        self.put_with(encode() if self._bytes_read else b"", carried)
 
     def undeclare(self) -> None:
         self._network._remove_publisher(self._pid)

@@ -127,7 +127,9 @@ class SwarmRun:
         self.metrics = Metrics(self.names, cfg.world.dt, options.out / "metrics.csv")
         # The books' samples wait for the monitor's next look (at most 0.25 s): waking it
         # for each one cost an in-process run a fifth of its speed (swarm.transport.Inbox).
-        self.inbox = Inbox(quiet=tuple(self._books()))
+        # Telemetry and statuses are taken decoded when carried: in process, nobody makes
+        # their bytes (swarm.carried).
+        self.inbox = Inbox(quiet=tuple(self._books()), carried=("telemetry", "status_batch"))
         self.drops = DropCounter(log)
         self.children: list[Part] = []
         self.stop_requested = False

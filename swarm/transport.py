@@ -167,9 +167,13 @@ class Inbox:
     in-process run a fifth of its speed.
     """
 
-    def __init__(self, quiet: Collection[str] = ()) -> None:
+    def __init__(self, quiet: Collection[str] = (), carried: Collection[str] = ()) -> None:
+        """``carried``: the tags whose items the owner takes by their carried object when
+        there is one (swarm.carried); in process, their publishers may then leave the
+        bytes unmade."""
         self._queue: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
         self._quiet_tags = frozenset(quiet)
+        self._carried_tags = frozenset(carried)
         self._quiet: deque[Inbound] = deque()  # appends and pops are thread-safe
         # In process, the parts that feed this inbox may run in its owner's thread: this
         # is called before the owner waits on an empty inbox (see agents/scheduler.py).
@@ -189,6 +193,9 @@ class Inbox:
     def sink(self, tag: str) -> Callable[[Inbound], None]:
         """What :meth:`put` does with the items of ``tag``, looked up once."""
         return self._quiet.append if tag in self._quiet_tags else self._queue.put
+
+    def takes_carried(self, tag: str) -> bool:
+        return tag in self._carried_tags
 
     def put(self, item: Inbound) -> None:
         if item.tag in self._quiet_tags:

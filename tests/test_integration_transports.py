@@ -20,17 +20,19 @@ LAYOUTS = {
     "inproc, one host per agent": ("--transport", "inproc", "--agents-per-process", "1"),
     "inproc, two agents hosted": ("--transport", "inproc", "--agents-per-process", "2"),
 }
+UNCHECKED = "inproc, one host for all agents (the default)"
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
     """In process, every object handed along with a payload (swarm.carried) is checked
-    against the payload as well: a mismatch ends the run."""
+    against the payload as well, a mismatch ending the run; but for one layout, which
+    runs as users run it, with no bytes made where only carried objects are taken."""
     base = tmp_path_factory.mktemp("layouts")
     outs = {}
     with pytest.MonkeyPatch.context() as patch:
-        patch.setenv(VERIFY_ENV, "1")
         for i, (name, args) in enumerate(LAYOUTS.items()):
+            patch.setenv(VERIFY_ENV, "0" if name == UNCHECKED else "1")
             out = base / str(i)
             done = swarm_run(
                 out, "--mode", "hybrid", "--duration", "300", "--seed", "3", "--no-plots", *args
@@ -77,10 +79,11 @@ def test_hosted_agents_run_in_one_process_and_log_it(runs):
 
 
 def test_the_in_process_runs_checked_what_their_samples_carried(runs):
+    checking = f"every carried object is checked against its payload ({VERIFY_ENV})"
     for name, out in runs.items():
         if name.startswith("inproc"):
             log = (out / "logs" / "inproc.log").read_text()
-            assert f"every carried object is checked against its payload ({VERIFY_ENV})" in log
+            assert (checking in log) == (name != UNCHECKED), name
 
 
 def test_the_recorder_needs_zenoh(tmp_path):

@@ -137,6 +137,12 @@ def test_over_zenoh_only_the_bytes_go():
         assert item is not None, "no sample over Zenoh"
         assert item.carried is None
         assert item.payload == sent.encode()
+        later = telemetry(updates=99)
+        later_bytes = later.encode()
+        publisher.put_carried(later, later.encode)  # over Zenoh the bytes are always made
+        while (item := inbox.get(timeout=5.0)) is not None and item.payload != later_bytes:
+            pass  # the first loop's samples that came late
+        assert item is not None and item.carried is None
     finally:
         talker.close()
         listener.close()
@@ -157,3 +163,36 @@ def test_a_frame_carries_its_layout_bit_for_bit():
     for wrong in (changed, layout[:-1], layout.astype(np.float32), layouts[1]):
         with pytest.raises(CarriedMismatch):
             check_carried(payload, wrong)
+
+
+def test_in_process_the_bytes_are_made_only_for_a_subscriber_that_reads_them():
+    made = []
+
+    def encode() -> bytes:
+        made.append(1)
+        return telemetry().encode()
+
+    network = InprocNetwork(verify=False)
+    taker = Inbox(carried=("telemetry",))
+    network.open("monitor").subscribe("w/robots/*/telemetry", taker, "telemetry")
+    publisher = network.open("agent").publisher("w/robots/r0/telemetry")
+    sent = telemetry()
+    publisher.put_carried(sent, encode)
+    (item,) = taker.drain()
+    assert made == [] and item.carried is sent and item.payload == b""
+    reader = Inbox()  # takes no carried objects: the bytes are made, for both
+    network.open("recorder").subscribe("w/robots/**", reader, "telemetry")
+    publisher.put_carried(sent, encode)
+    assert made == [1]
+    assert [i.payload for i in (*taker.drain(), *reader.drain())] == [sent.encode()] * 2
+
+
+def test_a_checking_network_makes_the_bytes_and_checks_them():
+    network = InprocNetwork(verify=True)
+    taker = Inbox(carried=("telemetry",))
+    network.open("monitor").subscribe("w/robots/*/telemetry", taker, "telemetry")
+    publisher = network.open("agent").publisher("w/robots/r0/telemetry")
+    publisher.put_carried(telemetry(), telemetry().encode)
+    assert taker.drain()[0].payload == telemetry().encode()
+    with pytest.raises(CarriedMismatch):
+        publisher.put_carried(telemetry(updates=9), telemetry().encode)
