@@ -178,28 +178,10 @@ def _encode(
     size = n * fixed + (n * markers + len(seen_i)) * detection
     if size > len(buf):
         return -size, np.empty(0)
-    views = _layouts(
-        tick,
-        time,
-        pose,
-        motor,
-        sonar,
-        markers_seen,
-        marker_range,
-        marker_bearing,
-        seen_i,
-        seen_range,
-        seen_bearing,
-        levels,
-        refilling,
-        in_task,
-        actuator,
-        lifetime,
-        points,
-        deaths,
-        marker_codes,
-        view_offsets,
-    )
+    readings = (pose, motor, sonar, markers_seen, marker_range, marker_bearing)
+    readings_too = (seen_i, seen_range, seen_bearing, levels, refilling, in_task, actuator)
+    per_robot = (lifetime, points, deaths)
+    views = _layouts(tick, time, readings, readings_too, per_robot, marker_codes, view_offsets)
     scratch = np.empty(1, dtype=np.float64)
     p = 0
     row = 0  # next row of the robots seen (sorted by the robot that sees)
@@ -262,32 +244,22 @@ def _encode(
 def _layouts(
     tick: int,
     time: float,
-    pose: np.ndarray,
-    motor: np.ndarray,
-    sonar: np.ndarray,
-    markers_seen: np.ndarray,
-    marker_range: np.ndarray,
-    marker_bearing: np.ndarray,
-    seen_i: np.ndarray,
-    seen_range: np.ndarray,
-    seen_bearing: np.ndarray,
-    levels: np.ndarray,
-    refilling: np.ndarray,
-    in_task: np.ndarray,
-    actuator: np.ndarray,
-    lifetime: np.ndarray,
-    points: np.ndarray,
-    deaths: np.ndarray,
+    readings: tuple,
+    readings_too: tuple,
+    per_robot: tuple,
     marker_codes: np.ndarray,
     view_offsets: np.ndarray,
 ) -> np.ndarray:
     """What :func:`_encode` writes, in the layout (:mod:`swarm.frame_layout`) that an
-    agent reads the bytes into: the same numbers, field for field. Empty if
-    ``view_offsets`` is. The tick and the deaths go as floats: the driver carries no
-    layout of a tick beyond 2**53, and deaths never get there (one a second for 285
-    million years)."""
+    agent reads the bytes into: the same numbers, field for field (its arrays, grouped
+    in three tuples). Empty if ``view_offsets`` is. The tick and the deaths go as
+    floats: the driver carries no layout of a tick beyond 2**53, and deaths never get
+    there (one a second for 285 million years)."""
     if len(view_offsets) == 0:
         return np.empty(0)
+    pose, motor, sonar, markers_seen, marker_range, marker_bearing = readings
+    seen_i, seen_range, seen_bearing, levels, refilling, in_task, actuator = readings_too
+    lifetime, points, deaths = per_robot
     n, sonars = sonar.shape
     markers = marker_range.shape[1]
     total = 0

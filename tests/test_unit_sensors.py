@@ -349,6 +349,18 @@ def test_culled_sensing_reads_exactly_what_testing_every_pair_reads(monkeypatch)
         assert np.array_equal(x, y)
 
 
+def step_in_every_state(engine: Engine, rng: np.random.Generator, k: int) -> list:
+    """Step ``k`` of 300 with random commands and actuators; at step 100 every robot
+    dies and restarts. The step's events."""
+    robots = len(engine.names)
+    if k == 100:
+        engine.resources.levels[:] = 0.001
+    engine.commands(np.arange(robots), rng.uniform(-0.2, 0.5, robots), rng.uniform(-1, 1, robots))
+    for i in range(robots):
+        engine.set_actuator(i, bool(rng.integers(2)))
+    return engine.step()
+
+
 @pytest.mark.parametrize("robots", [1, 3, 20])
 def test_encoded_frames_are_the_sense_frames_encoded(robots):
     """The simulator sends frames packed straight from the readings: byte for byte the
@@ -361,15 +373,9 @@ def test_encoded_frames_are_the_sense_frames_encoded(robots):
     engine = Engine(cfg.world, 3)
     engine._frame_buffer = FrameBuffer(robots, 64)  # too small: the encoder asks for more
     rng = np.random.default_rng(3)
-    everyone = np.arange(robots)
     seen_robot = seen_marker = 0
     for k in range(300):
-        if k == 100:
-            engine.resources.levels[:] = 0.001  # every robot dies and restarts
-        engine.commands(everyone, rng.uniform(-0.2, 0.5, robots), rng.uniform(-1, 1, robots))
-        for i in range(robots):
-            engine.set_actuator(i, bool(rng.integers(2)))
-        engine.step()
+        step_in_every_state(engine, rng, k)
         frames = engine.encoded_frames()
         assert frames == [engine.sense(i).encode() for i in range(robots)]
         kinds = [d.kind for f in frames for d in decode(SenseFrame, f).fiducials.detections]
@@ -393,17 +399,11 @@ def test_the_layouts_beside_the_frames_are_the_frames_as_an_agent_reads_them(rob
     cfg = load_config("paper", robots=robots)
     engine = Engine(cfg.world, 3)
     rng = np.random.default_rng(4)
-    everyone = np.arange(robots)
     detections = robots_seen = deaths = 0
     # The last tick's layouts and their copies, as an agent keeps its last frame.
     kept: list[tuple[np.ndarray, np.ndarray]] = []
     for k in range(300):
-        if k == 100:
-            engine.resources.levels[:] = 0.001  # every robot dies and restarts
-        engine.commands(everyone, rng.uniform(-0.2, 0.5, robots), rng.uniform(-1, 1, robots))
-        for i in range(robots):
-            engine.set_actuator(i, bool(rng.integers(2)))
-        deaths += sum(event.event == "death" for _, event in engine.step())
+        deaths += sum(event.event == "death" for _, event in step_in_every_state(engine, rng, k))
         frames, layouts = engine.frames_and_layouts(True)
         assert frames == engine.encoded_frames()
         assert len(layouts) == robots
