@@ -4,6 +4,12 @@ that does not close, for one), so its threads' stacks go to its log and it exits
 status 1. Without it, a child of a ``swarm run`` killed with SIGKILL, whose SIGTERM
 (from the dying parent) found it stuck, would be left behind; ``swarm run`` itself
 kills a child that has not stopped 15 s after its SIGTERM.
+
+The deadline is a Python thread, which needs the interpreter's lock: a process stuck in
+a native call that holds the lock, or in the interpreter's finalization (which stops
+such threads), would never see it. So :data:`BACKSTOP_S` later, faulthandler's own
+native watchdog, which needs no lock, dumps the stacks and exits with status 1 in its
+place (a child of a SIGKILLed ``swarm run`` once outlived it so, its deadline silent).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import threading
 log = logging.getLogger("swarm")
 
 STOP_DEADLINE_S = 30.0
+BACKSTOP_S = 5.0  # after the deadline, the native watchdog
 _armed = threading.Lock()
 
 
@@ -43,3 +50,4 @@ def exit_if_stuck() -> None:
     timer = threading.Timer(seconds, give_up)
     timer.daemon = True  # a process that stops in time exits as if it were not there
     timer.start()
+    faulthandler.dump_traceback_later(seconds + BACKSTOP_S, exit=True, file=sys.stderr)

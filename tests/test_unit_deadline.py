@@ -62,6 +62,27 @@ def test_a_part_stuck_after_sigterm_exits_with_its_stacks_in_the_log():
     assert "stuck; exiting" in err and "most recent call first" in err  # the stacks
 
 
+def test_a_part_stuck_holding_the_interpreter_lock_still_exits():
+    """A native call that holds the lock (here a regular expression that backtracks for
+    ever) starves the deadline's thread: the native watchdog exits in its place."""
+    code = STUCK.replace(
+        "threading.Event().wait()", "import re; re.match(r'(a+)+$', 'a' * 64 + 'b')"
+    )
+    proc = _run(code, "0.5")
+    try:
+        proc.send_signal(signal.SIGTERM)
+        assert _exited_within(proc, 60)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert out == "stopping\n"
+    assert proc.returncode == 1
+    assert "stuck; exiting" not in err  # the deadline's thread never ran
+    assert "Timeout" in err and "most recent call first" in err  # the watchdog's stacks
+
+
 def test_a_part_that_stops_in_time_exits_as_usual():
     code = STUCK.replace("threading.Event().wait()", "raise SystemExit(0)")
     proc = _run(code, "30")
