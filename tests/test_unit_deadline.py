@@ -47,16 +47,20 @@ def _exited_within(proc: subprocess.Popen[str], seconds: float) -> bool:
         os.close(fd)
 
 
-def test_a_part_stuck_after_sigterm_exits_with_its_stacks_in_the_log():
-    proc = _run(STUCK, "0.5")
+def _terminated(proc: subprocess.Popen[str]) -> tuple[str, str]:
+    """SIGTERM, then the output of a process that must exit within a minute."""
     try:
         proc.send_signal(signal.SIGTERM)
         assert _exited_within(proc, 60)
-        out, err = proc.communicate(timeout=10)
+        return proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_a_part_stuck_after_sigterm_exits_with_its_stacks_in_the_log():
+    out, err = _terminated(proc := _run(STUCK, "0.5"))
     assert out == "stopping\n"
     assert proc.returncode == 1
     assert "stuck; exiting" in err and "most recent call first" in err  # the stacks
@@ -68,15 +72,7 @@ def test_a_part_stuck_holding_the_interpreter_lock_still_exits():
     code = STUCK.replace(
         "threading.Event().wait()", "import re; re.match(r'(a+)+$', 'a' * 64 + 'b')"
     )
-    proc = _run(code, "0.5")
-    try:
-        proc.send_signal(signal.SIGTERM)
-        assert _exited_within(proc, 60)
-        out, err = proc.communicate(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+    out, err = _terminated(proc := _run(code, "0.5"))
     assert out == "stopping\n"
     assert proc.returncode == 1
     assert "stuck; exiting" not in err  # the deadline's thread never ran
