@@ -20,6 +20,7 @@ import typer
 from swarm import __version__
 from swarm.config import ConfigError, SwarmConfig, load_config
 from swarm.keys import check_name
+from swarm.signals import on_stop_signal
 from swarm.transport import Endpoints, TransportError
 
 app = typer.Typer(
@@ -344,8 +345,7 @@ def run(
     if record_to is not None and record_to.exists():
         fail(f"{record_to} exists; the recorder never overwrites a log")
     swarm_run = SwarmRun(cfg, options)
-    signal.signal(signal.SIGINT, swarm_run.request_stop)
-    signal.signal(signal.SIGTERM, swarm_run.request_stop)
+    on_stop_signal(swarm_run.request_stop)
     try:
         summary = swarm_run.run()
     except RunError as exc:
@@ -633,8 +633,7 @@ def router(
 
     listen = listen or ([] if config is not None else ["tcp/127.0.0.1:7447"])
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    on_stop_signal(stop.set)
     try:
         session = open_session(endpoints(listen, connect, config, mode="router"))
     except TransportError as exc:

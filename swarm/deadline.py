@@ -9,7 +9,8 @@ The deadline is a Python thread, which needs the interpreter's lock: a process s
 a native call that holds the lock, or in the interpreter's finalization (which stops
 such threads), would never see it. So :data:`BACKSTOP_S` later, faulthandler's own
 native watchdog, which needs no lock, dumps the stacks and exits with status 1 in its
-place (a child of a SIGKILLed ``swarm run`` once outlived it so, its deadline silent).
+place. Both are armed from the handler's own thread (swarm.signals), whatever the main
+thread is doing.
 """
 
 from __future__ import annotations
@@ -47,7 +48,9 @@ def exit_if_stuck() -> None:
         sys.stderr.flush()
         os._exit(1)
 
+    # The native watchdog first: starting the thread waits for it to run, which a main
+    # thread that took the interpreter's lock meanwhile and never lets go of it forbids.
+    faulthandler.dump_traceback_later(seconds + BACKSTOP_S, exit=True, file=sys.stderr)
     timer = threading.Timer(seconds, give_up)
     timer.daemon = True  # a process that stops in time exits as if it were not there
     timer.start()
-    faulthandler.dump_traceback_later(seconds + BACKSTOP_S, exit=True, file=sys.stderr)

@@ -41,9 +41,9 @@ import time
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from swarm.config import ConfigError
+from swarm.signals import on_stop_signal
 
 log = logging.getLogger("swarm.launch")
 
@@ -201,9 +201,5 @@ class Launcher:
 def run_launch(manifest: Path, host: str, logs: Path) -> int:
     launcher = Launcher(load_manifest(manifest, host), logs)
 
-    def on_signal(*_: Any) -> None:
-        launcher.stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    on_stop_signal(launcher.stop.set)
     return launcher.run()

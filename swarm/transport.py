@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import queue
-import signal
 import socket
 from collections import deque
 from collections.abc import Callable, Collection, Sequence
@@ -21,6 +20,7 @@ from typing import Any, NamedTuple
 import zenoh
 
 from swarm.deadline import exit_if_stuck
+from swarm.signals import on_stop_signal
 
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
 
@@ -247,12 +247,11 @@ class StopOnSignal:
         """For a process's main part: SIGTERM and SIGINT stop it, and start the deadline
         after which a process that did not stop exits anyway (swarm.deadline)."""
 
-        def on_signal(*_: Any) -> None:
+        def on_signal() -> None:
+            exit_if_stuck()  # armed before the part wakes to stop, and perhaps gets stuck
             self.request_stop()
-            exit_if_stuck()
 
-        signal.signal(signal.SIGTERM, on_signal)
-        signal.signal(signal.SIGINT, on_signal)
+        on_stop_signal(on_signal)
 
 
 def declare_liveliness_watch(session: zenoh.Session, pattern: str, inbox: Inbox, tag: str) -> Any:

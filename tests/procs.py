@@ -9,6 +9,7 @@ only bounds a failure.
 from __future__ import annotations
 
 import os
+import select
 import signal
 import subprocess
 import sys
@@ -43,6 +44,15 @@ def gone(pid: int) -> bool:
         return "zombie" in Path(f"/proc/{pid}/status").read_text()
     except FileNotFoundError:
         return True
+
+
+def exited_within(proc: subprocess.Popen[Any], seconds: float) -> bool:
+    """Wait for ``proc`` to exit, at most ``seconds`` (its pidfd: no polling)."""
+    fd = os.pidfd_open(proc.pid)
+    try:
+        return bool(select.select([fd], [], [], seconds)[0])
+    finally:
+        os.close(fd)
 
 
 class ProcessGroup:

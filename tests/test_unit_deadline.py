@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import os
-import select
 import signal
 import subprocess
 import sys
+
+from tests.procs import exited_within
 
 STUCK = """
 import threading
@@ -39,19 +40,11 @@ def _run(code: str, deadline: str) -> subprocess.Popen[str]:
     return proc
 
 
-def _exited_within(proc: subprocess.Popen[str], seconds: float) -> bool:
-    fd = os.pidfd_open(proc.pid)
-    try:
-        return bool(select.select([fd], [], [], seconds)[0])
-    finally:
-        os.close(fd)
-
-
 def _terminated(proc: subprocess.Popen[str]) -> tuple[str, str]:
     """SIGTERM, then the output of a process that must exit within a minute."""
     try:
         proc.send_signal(signal.SIGTERM)
-        assert _exited_within(proc, 60)
+        assert exited_within(proc, 60)
         return proc.communicate(timeout=10)
     finally:
         if proc.poll() is None:

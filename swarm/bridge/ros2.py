@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import logging
 import math
-import signal
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +37,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
+from swarm.signals import on_stop_signal
 from swarm.transport import (
     Endpoints,
     Inbound,
@@ -138,8 +138,7 @@ class Ros2Bridge:
         self.inbox.wake("stop")
 
     def install_signal_handlers(self) -> None:
-        signal.signal(signal.SIGTERM, self.request_stop)
-        signal.signal(signal.SIGINT, self.request_stop)
+        on_stop_signal(self.request_stop)
 
     def run(self) -> int:
         session = open_session(self.options.endpoints)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ import msgpack
 from swarm import __version__
 from swarm.keys import WorldKeys
 from swarm.recording.logfile import FLUSH_PERIOD_S, LogWriter, Sample
+from swarm.signals import on_stop_signal
 from swarm.transport import Endpoints, Inbox, close_session, open_session
 
 log = logging.getLogger("swarm.record")
@@ -148,6 +148,5 @@ def _says_ended(payload: bytes) -> bool:
 
 def run_recorder(options: RecordOptions) -> int:
     recorder = Recorder(options)
-    signal.signal(signal.SIGTERM, recorder.request_stop)
-    signal.signal(signal.SIGINT, recorder.request_stop)
+    on_stop_signal(recorder.request_stop)
     return recorder.run()

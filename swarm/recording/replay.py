@@ -8,7 +8,6 @@ prefix, so that a replay never mixes with a live world of the same id.
 from __future__ import annotations
 
 import logging
-import signal
 import threading
 import time
 from dataclasses import dataclass
@@ -19,6 +18,7 @@ import zenoh
 
 from swarm.keys import ROOT, WorldKeys
 from swarm.recording.logfile import LogReader
+from swarm.signals import on_stop_signal
 from swarm.transport import Endpoints, Inbox, close_session, open_session
 
 log = logging.getLogger("swarm.replay")
@@ -91,10 +91,6 @@ def replay(options: ReplayOptions, stop: threading.Event) -> int:
 def run_replay(options: ReplayOptions) -> int:
     stop = threading.Event()
 
-    def on_signal(*_: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    on_stop_signal(stop.set)
     replay(options, stop)
     return 0
