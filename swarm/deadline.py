@@ -9,8 +9,9 @@ The deadline is a Python thread, which needs the interpreter's lock: a process s
 a native call that holds the lock, or in the interpreter's finalization (which stops
 such threads), would never see it. So :data:`BACKSTOP_S` later, faulthandler's own
 native watchdog, which needs no lock, dumps the stacks and exits with status 1 in its
-place. Both are armed from the handler's own thread (swarm.signals), whatever the main
-thread is doing.
+place. Both are armed from the handler's own thread (swarm.signals), before the part
+is woken to stop; that thread too needs the lock, so a signal that comes while a native
+call holds it arms them only once the call lets go.
 """
 
 from __future__ import annotations

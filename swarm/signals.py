@@ -35,8 +35,11 @@ class _Watcher:
         self.handler = handler
         self.pid = os.getpid()
         read, write = os.pipe()
+        self.fds = (read, write)
         os.set_blocking(write, False)  # the native handler must never wait
-        signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        earlier = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        if earlier != -1:
+            log.warning("signal wakeup fd %d was another part's; it wakes no more", earlier)
         watch = threading.Thread(target=self._watch, args=(read,), name="swarm-signals")
         watch.daemon = True  # it never holds a process back from exiting
         watch.start()
@@ -80,6 +83,8 @@ def _after_fork_in_child() -> None:
         return
     handler = watcher.handler
     signal.set_wakeup_fd(-1)  # the forking thread is the child's main thread
+    for fd in watcher.fds:
+        os.close(fd)
     for sig in STOP_SIGNALS:
         signal.signal(sig, lambda *_: handler())
 

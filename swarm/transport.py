@@ -248,8 +248,10 @@ class StopOnSignal:
         after which a process that did not stop exits anyway (swarm.deadline)."""
 
         def on_signal() -> None:
-            exit_if_stuck()  # armed before the part wakes to stop, and perhaps gets stuck
-            self.request_stop()
+            try:
+                exit_if_stuck()  # armed before the part wakes to stop, and perhaps gets stuck
+            finally:
+                self.request_stop()
 
         on_stop_signal(on_signal)
 

@@ -65,7 +65,7 @@ def test_a_part_stuck_holding_the_interpreter_lock_still_exits():
     code = STUCK.replace(
         "threading.Event().wait()", "import re; re.match(r'(a+)+$', 'a' * 64 + 'b')"
     )
-    out, err = _terminated(proc := _run(code, "0.5"))
+    out, err = _terminated(proc := _run(code, "2"))  # time to reach the regex, under load
     assert out == "stopping\n"
     assert proc.returncode == 1
     assert "stuck; exiting" not in err  # the deadline's thread never ran

@@ -10,21 +10,29 @@ import sys
 
 import pytest
 
-from tests.procs import exited_within
+from tests.procs import exited_within, gone
 from tests.test_unit_deadline import STUCK
 
 # The deadline test's part, with a real Zenoh session (its native threads): its main
 # thread waits for the next item of its inbox without a timeout, as an agent waits for
 # its next frame.
-WAITING = STUCK.replace(
-    "class Part",
-    """from swarm.transport import Endpoints, free_port, loopback_endpoint, open_session
+WAITING = (
+    STUCK.replace(
+        "class Part",
+        """from swarm.transport import Endpoints, free_port, loopback_endpoint, open_session
 session = open_session(Endpoints(listen=(loopback_endpoint(free_port()),)))
 
 class Part""",
-).replace(
-    "threading.Event().wait()  # a close that never returns",
-    "import os; os._exit(0)  # a Zenoh session's own close is not what this is about",
+    )
+    .replace(
+        "threading.Event().wait()  # a close that never returns",
+        "import os; os._exit(0)  # a Zenoh session's own close is not what this is about",
+    )
+    .replace(
+        'print("ready", flush=True)',
+        'print("ready", flush=True)\n'
+        "print(*[t.native_id for t in threading.enumerate()], flush=True)",
+    )
 )
 
 # Counts the handler's calls, one line each, and exits at the third.
@@ -65,14 +73,8 @@ def _finish(proc: subprocess.Popen[str]) -> tuple[str, str]:
             proc.wait()
 
 
-def _native_threads(pid: int) -> dict[int, str]:
-    """The threads of ``pid`` but its main one, by their kernel names."""
-    names = {}
-    for tid in os.listdir(f"/proc/{pid}/task"):
-        if int(tid) != pid:
-            with open(f"/proc/{pid}/task/{tid}/comm") as comm:
-                names[int(tid)] = comm.read().strip()
-    return names
+def _threads(pid: int) -> list[int]:
+    return sorted(int(tid) for tid in os.listdir(f"/proc/{pid}/task"))
 
 
 def _signal_thread(pid: int, tid: int, signum: int) -> None:
@@ -86,9 +88,9 @@ def test_a_signal_taken_by_a_zenoh_thread_stops_a_main_thread_that_waits(signum)
     """The kernel may hand a process's signal to any thread; Python's own handling then
     waits for the main thread's wait to end, which here is never."""
     proc = _start(WAITING)
-    with open(f"/proc/{proc.pid}/comm") as comm:
-        python = comm.read().strip()  # Python's threads keep the process's name
-    zenoh_threads = [tid for tid, name in _native_threads(proc.pid).items() if name != python]
+    assert proc.stdout is not None
+    python_threads = {int(tid) for tid in proc.stdout.readline().split()}
+    zenoh_threads = [tid for tid in _threads(proc.pid) if tid not in python_threads]
     assert zenoh_threads, "a Zenoh session has native threads"
     _signal_thread(proc.pid, zenoh_threads[0], signum)
     out, err = _finish(proc)
@@ -123,15 +125,23 @@ print("child exited", os.waitstatus_to_exitcode(status), "parent calls", len(cal
     proc = subprocess.Popen(
         [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
     )
+    assert proc.stdout is not None
+    ready, child = proc.stdout.readline().split()
+    lines = []
     try:
-        assert proc.stdout is not None
-        ready, child = proc.stdout.readline().split()
         assert ready == "ready"
-        lines = []
         for _ in range(3):
             os.kill(int(child), signal.SIGTERM)
             lines.append(proc.stdout.readline())
+        parent_out = _finish(proc)
+    except BaseException:
+        if not gone(int(child)):
+            os.kill(int(child), signal.SIGKILL)  # a failure leaves no fork behind
+        raise
     finally:
-        out, err = _finish(proc)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    out, err = parent_out
     assert lines == [f"call {n} MainThread\n" for n in (1, 2, 3)], err
     assert (out, proc.returncode) == ("child exited 0 parent calls 0\n", 0), err
