@@ -9,8 +9,17 @@ one with the agents hosted in one process about 20 %; the null lockstep gains as
 
 The simulator gets the first core; the agent processes the others in turn, then the
 simulator's again (with more agent processes than the other cores, one shares it). With
-a single core nothing is pinned. ``swarm run --no-pin-cores`` leaves it all to the
-scheduler, as experiments do when they run several worlds at once.
+a single core nothing is pinned.
+
+A single agent process (all the agents hosted in one) shares the simulator's core: the
+two only ever work in turn, so a second core adds nothing to them but the cost of
+waking a process on another core at every turn, which on this project's virtual machine
+is most of a round trip. The null lockstep of that layout ticks in 65-82 us on one core
+against 155-179 us on two, and a 3-robot hosted run in 353 against 402 us a tick
+(docs/performance.md). The other cores are left to the monitor, a router and Zenoh.
+
+``swarm run --no-pin-cores`` leaves it all to the scheduler, as experiments do when
+they run several worlds at once.
 """
 
 from __future__ import annotations
@@ -34,6 +43,8 @@ def placement(hosts: int, cores: list[int] | None = None) -> tuple[set[int] | No
     cores = allowed_cores() if cores is None else cores
     if len(cores) < 2:
         return None, [None] * hosts
+    if hosts == 1:  # a relay of two: one core
+        return {cores[0]}, [{cores[0]}]
     turn = cores[1:] + cores[:1]
     return {cores[0]}, [{turn[k % len(turn)]} for k in range(hosts)]
 

@@ -271,7 +271,8 @@ def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path):
     ("hosts", "cores", "sim", "agents"),
     [
         (3, [0, 1], {0}, [{1}, {0}, {1}]),
-        (1, [2, 5, 7], {2}, [{5}]),
+        (1, [2, 5, 7], {2}, [{2}]),  # a single host works in turn with the simulator
+        (2, [2, 5, 7], {2}, [{5}, {7}]),
         (4, [0, 1, 2], {0}, [{1}, {2}, {0}, {1}]),
         (2, [3], None, [None, None]),
         (0, [0, 1], {0}, []),
