@@ -46,13 +46,21 @@ def gone(pid: int) -> bool:
         return True
 
 
-def exited_within(proc: subprocess.Popen[Any], seconds: float) -> bool:
-    """Wait for ``proc`` to exit, at most ``seconds`` (its pidfd: no polling)."""
-    fd = os.pidfd_open(proc.pid)
+def gone_within(pid: int, seconds: float) -> bool:
+    """Wait for process ``pid`` (anyone's child) to exit, at most ``seconds`` (its pidfd:
+    no polling)."""
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return True
     try:
         return bool(select.select([fd], [], [], seconds)[0])
     finally:
         os.close(fd)
+
+
+def exited_within(proc: subprocess.Popen[Any], seconds: float) -> bool:
+    return gone_within(proc.pid, seconds)
 
 
 class ProcessGroup:

@@ -17,7 +17,7 @@ from scipy import stats
 
 from swarm.experiment.protocol import preset
 from swarm.experiment.stats import compare, first_lasting_lead, mean_ci
-from tests.procs import descendants, gone
+from tests.procs import descendants, gone, gone_within
 
 
 def test_mean_ci_on_known_data():
@@ -176,7 +176,9 @@ def test_an_interrupted_experiment_in_process_stops_its_forked_trials(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert all(gone(p) for p in tree), [p for p in tree if not gone(p)]
+    # The fork server and multiprocessing's resource tracker leave when they see the
+    # experiment end, a moment after it (under load, after the test looks).
+    assert all(gone_within(p, 30) for p in tree), [p for p in tree if not gone(p)]
     for path in started:
         summary = json.loads((path.parent / "summary.json").read_text())
         assert summary["completed"] is False and 0 < summary["duration_s"] < 7200
