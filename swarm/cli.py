@@ -286,7 +286,8 @@ def run(
         typer.Option(
             min=1,
             help="Agents hosted by each agent process (default: one process per agent up "
-            "to 10 robots, else one host per core; in process, one host for all).",
+            "to 10 robots, else one host per 300 robots, at most one per core; in "
+            "process, one host for all).",
         ),
     ] = None,
     pin_cores: Annotated[

@@ -83,13 +83,21 @@ TRANSPORTS = ("zenoh", "inproc")
 # Up to this many robots each agent has a process of its own, as on real robots; beyond,
 # interpreters would outnumber the cores many times over, and agents share hosts.
 PROCESS_PER_AGENT_MAX = 10
+# Beyond that, one host for every HOST_ROBOTS robots, at most one per core. A host works
+# in turn with the simulator, on its core (swarm.cores); a second host runs half the
+# agents beside the first, but doubles the batches and the wake-ups across cores. On
+# this project's 2-core machine one host ticked faster than two up to 300 robots (30:
+# 979 against 1217 us; 100: 2219 against 2503 us; 300: 6612 against 6654 us).
+HOST_ROBOTS = 300
 
 
 def default_agents_per_process(robots: int, cores: int | None = None) -> int:
-    """One process per agent up to PROCESS_PER_AGENT_MAX robots, else one host per core."""
+    """One process per agent up to PROCESS_PER_AGENT_MAX robots; beyond, one host for
+    every HOST_ROBOTS robots, at most one per core."""
     if robots <= PROCESS_PER_AGENT_MAX:
         return 1
-    hosts = max(1, cores if cores is not None else (os.cpu_count() or 1))
+    cores = max(1, cores if cores is not None else (os.cpu_count() or 1))
+    hosts = min(cores, math.ceil(robots / HOST_ROBOTS))
     return math.ceil(robots / hosts)
 
 

@@ -4,8 +4,9 @@ Figures, each as min / median / max over ``repeats`` runs:
 - the raw Zenoh pub/sub round trip between two processes;
 - the null lockstep (the processes and messages of a run, no work), per layout;
 - real lockstep runs (``swarm run``) with 3, 10, 30 and 100 robots: one process per
-  agent, hosted in one process, hosted as ``swarm run`` lays them out by default (one
-  host per core, beyond 10 robots), over Zenoh, and in process;
+  agent, hosted in one process, hosted as ``swarm run`` lays them out by default
+  (swarm.run.default_agents_per_process; where that is one host, the figure is the one
+  host's), over Zenoh, and in process;
 - the engine alone (physics and sensors, no I/O) with 3, 30, 300 and 1000 robots;
 - the peak resident memory of each process of each run.
 
@@ -267,8 +268,8 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
             for layout in ("processes", "hosted", "hosts", "inproc"):
                 if layout == "processes" and robots > plan.process_max:
                     continue
-                if layout == "hosts" and default_agents_per_process(robots) == 1:
-                    continue  # swarm run would give each agent a process: "processes"
+                if layout == "hosts" and default_agents_per_process(robots) in (1, robots):
+                    continue  # swarm run lays them out as "processes", or as "hosted"
                 figure = Figure(f"run, {robots} robots, {_LAYOUT_NAMES.get(layout, layout)}")
                 for _ in range(r):
                     period, peaks = lockstep_run(robots, layout, duration, world)
@@ -312,7 +313,11 @@ def print_targets(figures: dict[str, Figure], say: Callable[[str], None] = print
         ("3 robots hosted over Zenoh, x real time", rtf("run-3-hosted"), ">= 400"),
         ("3 robots in process, x real time", rtf("run-3-inproc"), "> 1330 (Stage)"),
         ("30 robots hosted over Zenoh, x real time", rtf("run-30-hosted"), "> 78 (Stage)"),
-        ("  the same in swarm run's default hosts", rtf("run-30-hosts"), "> 78 (Stage)"),
+        (
+            "  the same as swarm run lays them out by default",
+            rtf("run-30-hosts" if "run-30-hosts" in figures else "run-30-hosted"),
+            "> 78 (Stage)",
+        ),
         ("100 robots hosted over Zenoh, x real time", rtf("run-100-hosted"), ">= 10"),
         ("engine alone, 1000 robots, x real time", rtf("engine-1000"), ">= 20"),
         ("engine: per robot-step at 1000 / at 30", per_robot(1000) / per_robot(30), "<= 2"),
