@@ -217,19 +217,8 @@ def test_a_world_file_with_named_robots(tmp_path):
 
 @pytest.mark.parametrize(
     ("robots", "cores", "expected"),
-    [
-        (1, 2, 1),
-        (3, 2, 1),
-        (10, 2, 1),
-        (11, 2, 11),
-        (30, 2, 30),
-        (100, 2, 100),
-        (300, 2, 300),
-        (301, 2, 151),
-        (1000, 2, 500),
-        (1000, 8, 250),
-        (1000, 1, 1000),
-    ],
+    [(1, 2, 1), (3, 2, 1), (10, 2, 1), (11, 2, 11), (30, 2, 30), (100, 2, 100)]
+    + [(300, 2, 300), (301, 2, 151), (1000, 2, 500), (1000, 8, 250), (1000, 1, 1000)],
 )
 def test_many_robots_share_hosts_by_default(robots, cores, expected):
     """`swarm run --robots 100` does not start 100 interpreters on 2 cores."""
