@@ -5,8 +5,10 @@ hands a signal sent to a process to any of its threads that does not block it, a
 process with a Zenoh session has several native threads. When one of them takes it,
 Python only notes that the signal came: a main thread blocked without a timeout (an
 inbox waiting for its next sample) does not wake, and the handler runs when the wait
-ends, or never. An agent of a SIGKILLed ``swarm run`` was left so, for good: the death
-signal its parent left it (``PR_SET_PDEATHSIG``) was noted and never handled.
+ends, or never. That is how an agent of a SIGKILLed ``swarm run`` can outlive it for
+good, the death signal its parent left it (``PR_SET_PDEATHSIG``) noted and never
+handled: a test caught such an agent twice, and a signal sent to a Zenoh thread does it
+every time (tests/test_unit_signals.py).
 
 So the handler runs in a thread of its own instead, which waits for the byte that
 Python's native handler writes for each signal (``signal.set_wakeup_fd``), whichever
