@@ -110,8 +110,10 @@ def start_child(
     logs: Path,
     robots: tuple[str, ...] = (),
     cores: set[int] | None = None,
+    batch: bool = False,
 ) -> Child:
-    """Start ``python -m swarm ARGS``; ``cores``: the cores it stays on (swarm.cores)."""
+    """Start ``python -m swarm ARGS``; ``cores``: the cores it stays on, ``batch``: under
+    the SCHED_BATCH policy there (swarm.cores)."""
     logs.mkdir(parents=True, exist_ok=True)
     path = logs / f"{name}.log"
     with path.open("wb") as fh:
@@ -123,7 +125,7 @@ def start_child(
             start_new_session=True,
             env=child_env(),
         )
-    pin(proc.pid, cores)  # its threads, all started later, inherit the main thread's cores
+    pin(proc.pid, cores, batch)  # its threads, all started later, inherit both
     return Child(name, proc, path, robots)
 
 

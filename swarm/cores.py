@@ -18,6 +18,16 @@ is most of a round trip. The null lockstep of that layout ticks in 65-82 us on o
 against 155-179 us on two, and a 3-robot hosted run in 353 against 402 us a tick
 (docs/performance.md). The other cores are left to the monitor, a router and Zenoh.
 
+In lockstep the pinned processes also run under Linux's ``SCHED_BATCH`` policy (their
+threads inherit it). A woken task of that policy does not preempt the running one: it
+waits until that one blocks (or its time slice ends). A relay on one core then runs
+strictly in turn: the simulator ends its tick's work and waits, then the host does its
+turn and waits, instead of being interrupted at each of its puts by the threads its
+samples woke, each of which would then find the caches filled by the others. Measured
+(docs/performance.md): a hosted 3-robot run ticks about a quarter faster, one with one
+process per agent about a tenth. Nothing else changes: each process keeps its share of
+the core, and the results are the same.
+
 ``swarm run --no-pin-cores`` leaves it all to the scheduler, as experiments do when
 they run several worlds at once.
 """
@@ -49,12 +59,18 @@ def placement(hosts: int, cores: list[int] | None = None) -> tuple[set[int] | No
     return {cores[0]}, [{turn[k % len(turn)]} for k in range(hosts)]
 
 
-def pin(pid: int, cores: set[int] | None) -> None:
-    """Keep process ``pid`` (and the threads it starts from now on) on ``cores``; a
-    failure (a core taken away meanwhile, a system without affinity) is only logged."""
+def pin(pid: int, cores: set[int] | None, batch: bool = False) -> None:
+    """Keep process ``pid`` (and the threads it starts from now on) on ``cores``, and with
+    ``batch`` under the ``SCHED_BATCH`` policy (see above); a failure (a core taken away
+    meanwhile, a system without affinity or that policy) is only logged."""
     if cores is None:
         return
     try:
         os.sched_setaffinity(pid, cores)
     except (AttributeError, OSError) as exc:
         log.warning("could not pin process %d to cores %s: %s", pid, sorted(cores), exc)
+    if batch:
+        try:
+            os.sched_setscheduler(pid, os.SCHED_BATCH, os.sched_param(0))
+        except (AttributeError, OSError) as exc:
+            log.warning("could not run process %d under SCHED_BATCH: %s", pid, exc)

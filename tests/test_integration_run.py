@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from swarm.children import log_tail
-from swarm.cores import allowed_cores, placement
+from swarm.cores import allowed_cores, pin, placement
 from tests.procs import children as children_of
 from tests.procs import gone
 
@@ -96,7 +96,7 @@ def test_another_seed_gives_other_numbers(two_runs, tmp_path):
     ]
 
 
-def start_long_run(out: Path, until: str) -> tuple[subprocess.Popen[str], list[int]]:
+def start_long_run(out: Path, until: str, *extra: str) -> tuple[subprocess.Popen[str], list[int]]:
     """A 2-hour ``swarm run`` in the background, and its children's PIDs once its log says
     ``until``."""
     proc = subprocess.Popen(
@@ -112,6 +112,7 @@ def start_long_run(out: Path, until: str) -> tuple[subprocess.Popen[str], list[i
             "7200",
             "--log-level",
             "info",
+            *extra,
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -247,16 +248,37 @@ def _role(pid: int) -> str:
     return words[3].decode()  # python -m swarm ROLE ...
 
 
-def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path):
+def _policies(pid: int) -> set[int]:
+    """The scheduling policies of all of a process's threads (its Zenoh threads among
+    them: the process's main thread alone would not show that they inherit it)."""
+    tasks = list(Path(f"/proc/{pid}/task").iterdir())
+    assert len(tasks) > 1
+    found = set()
+    for task in tasks:
+        try:
+            found.add(os.sched_getscheduler(int(task.name)))
+        except ProcessLookupError:
+            continue  # a thread that has just ended
+    return found
+
+
+@pytest.mark.parametrize("clock", ["lockstep", "realtime"])
+def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path, clock):
     """swarm.cores: the simulator on the first allowed core, the agents on the others in
-    turn (then the simulator's); with a single core, nobody is pinned."""
+    turn (then the simulator's); with a single core, nobody is pinned. In lockstep every
+    thread of theirs runs under SCHED_BATCH, in real time under the default policy."""
     cores = allowed_cores()
-    proc, children = start_long_run(tmp_path / "pinned", "world is running")
+    extra = ("--rtf", "20") if clock == "realtime" else ()
+    proc, children = start_long_run(tmp_path / "pinned", "world is running", *extra)
     try:
         placed = {pid: (_role(pid), os.sched_getaffinity(pid)) for pid in children}
+        policies = {pid: _policies(pid) for pid in children}
     finally:
         os.kill(proc.pid, signal.SIGINT)
         proc.communicate(timeout=60)
+    batch = clock == "lockstep" and len(cores) >= 2
+    expected = {os.SCHED_BATCH} if batch else {os.SCHED_OTHER}
+    assert all(found == expected for found in policies.values()), policies
     sims = [given for role, given in placed.values() if role == "sim"]
     agents = sorted((min(given), len(given)) for role, given in placed.values() if role == "agent")
     assert len(sims) == 1 and len(agents) == 3
@@ -281,6 +303,25 @@ def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path):
 )
 def test_cores_placement(hosts, cores, sim, agents):
     assert placement(hosts, cores) == (sim, agents)
+
+
+def test_pin_sets_the_cores_and_the_batch_policy_and_only_logs_a_failure(caplog):
+    core = allowed_cores()[0]
+    live = subprocess.Popen(["sleep", "60"])
+    try:
+        pin(live.pid, {core}, batch=True)
+        assert os.sched_getaffinity(live.pid) == {core}
+        assert os.sched_getscheduler(live.pid) == os.SCHED_BATCH
+    finally:
+        live.kill()
+        live.wait()
+    gone_pid = live.pid  # reaped: there is no such process now
+    with caplog.at_level("WARNING", logger="swarm.cores"):
+        pin(gone_pid, {core}, batch=True)
+    assert [r.getMessage().split(":")[0] for r in caplog.records] == [
+        f"could not pin process {gone_pid} to cores [{core}]",
+        f"could not run process {gone_pid} under SCHED_BATCH",
+    ]
 
 
 def test_the_monitor_of_a_zenoh_run_does_not_load_numba(tmp_path):

@@ -145,16 +145,17 @@ def _python(*args: str) -> list[str]:
 
 def _run_pair(server: list[str], clients: list[list[str]], timeout: float = 600) -> dict:
     """Run a null measure: the server as the simulator, the clients as agent processes,
-    on the cores ``swarm run`` gives those (swarm.cores), so that the baselines are
-    measured as the runs they are the baselines of."""
+    on the cores and under the policy ``swarm run`` gives those in lockstep
+    (swarm.cores), so that the baselines are measured as the runs they are the baselines
+    of."""
     server_cores, client_cores = placement(len(clients))
     procs = []
     for command, cores in zip(clients, client_cores):
         procs.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
-        pin(procs[-1].pid, cores)
+        pin(procs[-1].pid, cores, batch=True)
     try:
         main = subprocess.Popen(server, stdout=subprocess.PIPE, text=True)
-        pin(main.pid, server_cores)
+        pin(main.pid, server_cores, batch=True)
         try:
             stdout, _ = main.communicate(timeout=timeout)
         finally:
