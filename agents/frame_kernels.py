@@ -358,3 +358,133 @@ def read_sense_frame(buf: bytes, out: np.ndarray, schema_version: int) -> int:  
         return status
     out[DEATHS] = float(deaths)
     return READ if p == len(buf) else INVALID
+
+
+# ---- sense batches -----------------------------------------------------------------------
+
+_BATCH_MAX_BIN = 1 << 16  # swarm.messages.MAX_BLOB
+
+
+@compiled
+def _bin(buf: bytes, p: int) -> tuple[int, int, int]:
+    """(status, start, end) of a bin value at ``p``."""
+    n = len(buf)
+    if p >= n:
+        return INVALID, p, p
+    b = np.int64(buf[p])
+    size_bytes = 1 if b == 0xC4 else 2 if b == 0xC5 else 4 if b == 0xC6 else 0
+    if size_bytes == 0 or p + size_bytes >= n:
+        return NOT_READ, p, p
+    start = p + 1 + size_bytes
+    end = start + _uint(buf, p + 1, size_bytes)
+    if end > n or end - start > _BATCH_MAX_BIN:
+        return NOT_READ, p, p
+    return READ, start, end
+
+
+@compiled
+def _key(buf: bytes, p: int, name: bytes) -> int:
+    """The position after the map key ``name`` at ``p``; -1 if another is there."""
+    status, start, end = _string(buf, p)
+    if status != READ or not _is(buf, start, end, name):
+        return -1
+    return end
+
+
+@compiled
+def index_sense_batch(
+    buf: bytes, names: np.ndarray, frames: np.ndarray, schema_version: int
+) -> tuple[int, int, float, int]:
+    """(status, tick, time, robots) of a sense batch's bytes, and each robot's name and
+    frame as (start, end) in ``names`` and ``frames`` (arrays of (capacity, 2)). READ or
+    NOT_READ only: a batch in any form but the encoder's own, or not valid, is for
+    :func:`swarm.messages.decode` to read or to refuse."""
+    no = (NOT_READ, 0, 0.0, 0)
+    if len(buf) < 1 or buf[0] != 0x86:  # a map of tick, time, robots, frames, _v, _t
+        return no
+    p = _key(buf, 1, b"tick")
+    if p < 0:
+        return no
+    status, tick, p = _integer(buf, p)
+    p = _key(buf, p, b"time") if status == READ else -1
+    if p < 0:
+        return no
+    status, time, p = _number(buf, p)
+    p = _key(buf, p, b"robots") if status == READ else -1
+    if p < 0:
+        return no
+    robots, p = _array(buf, p)
+    if robots < 0 or robots > len(names):
+        return no
+    for k in range(robots):
+        status, names[k, 0], names[k, 1] = _string(buf, p)
+        if status != READ:
+            return no
+        p = names[k, 1]
+    p = _key(buf, p, b"frames")
+    if p < 0:
+        return no
+    count, p = _array(buf, p)
+    if count != robots:
+        return no
+    for k in range(robots):
+        status, frames[k, 0], frames[k, 1] = _bin(buf, p)
+        if status != READ:
+            return no
+        p = frames[k, 1]
+    p = _key(buf, p, b"_v")
+    if p < 0:
+        return no
+    status, version, p = _integer(buf, p)
+    if status != READ or version != schema_version:
+        return no
+    p = _key(buf, p, b"_t")
+    if p < 0 or _key(buf, p, b"sense_batch") != len(buf):
+        return no
+    return READ, tick, time, robots
+
+
+@partial(compiled, depends_on=(frame_layout,))
+def read_wanted_frames(
+    buf: bytes,
+    names: np.ndarray,
+    frames: np.ndarray,
+    count: int,
+    wanted: bytes,
+    wanted_at: np.ndarray,
+    out: np.ndarray,
+    matches: np.ndarray,
+    schema_version: int,
+) -> int:
+    """Read the frames of the wanted robots among the ``count`` of a batch indexed by
+    :func:`index_sense_batch`, as :func:`read_sense_frame` reads one, one after the other
+    into ``out`` (HEAD plus a frame's length each: HEAD * count + len(buf) is enough).
+    ``wanted``: their names' bytes end to end, the j-th from ``wanted_at[j]`` to
+    ``wanted_at[j + 1]``. Each match, in the batch's order, is a row of ``matches``:
+    (j, start in ``out``, length there, status, robot's place in the batch). Returns how
+    many rows. The name after the last one matched is tried first: a batch lists the
+    robots in the same order at every tick."""
+    m = len(wanted_at) - 1
+    at = 0
+    rows = 0
+    guess = 0
+    for k in range(count):
+        j = -1
+        for step in range(m):
+            c = (guess + step) % m
+            if _is(buf, names[k, 0], names[k, 1], wanted[wanted_at[c] : wanted_at[c + 1]]):
+                j = c
+                break
+        if j < 0:
+            continue
+        guess = j + 1
+        start, end = frames[k, 0], frames[k, 1]
+        size = HEAD + end - start
+        matches[rows, 0] = j
+        matches[rows, 1] = at
+        matches[rows, 2] = size
+        matches[rows, 3] = read_sense_frame(buf[start:end], out[at : at + size], schema_version)
+        matches[rows, 4] = k
+        at += size
+        rows += 1
+    return rows

@@ -7,15 +7,18 @@ read as it is (the layout of :mod:`swarm.frame_layout`). :func:`read_frame` fill
 from the bytes in one compiled pass; a frame that the pass does not read (another
 encoder's forms) or that is invalid goes through :func:`swarm.messages.decode`, which
 gives the same view or the precise :class:`~swarm.messages.MessageError`.
+:class:`BatchReader` does the same for a host's robots' frames in a sense batch.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from agents import frame_kernels as fk
 from swarm.frame_layout import frame_array
-from swarm.messages import SCHEMA_VERSION, SenseFrame, decode
+from swarm.messages import SCHEMA_VERSION, MessageError, SenseBatch, SenseFrame, decode
 
 
 class FrameView:
@@ -93,3 +96,71 @@ def read_frame(payload: bytes) -> FrameView:
         if fk.read_sense_frame(payload, data, SCHEMA_VERSION) == fk.READ:
             return FrameView(data)
     return view_of(decode(SenseFrame, payload))  # the precise error, or another encoder's
+
+
+_BATCH_CAPACITY = 4096  # swarm.messages._MAX_ITEMS: no valid batch holds more robots
+
+
+class BatchReader:
+    """Reads the frames of a host's robots from encoded sense batches, and keeps the
+    arrays it needs for that from one batch to the next.
+
+    One compiled pass indexes a batch, a second reads the frames of the host's robots,
+    instead of decoding the batch into a SenseBatch and then each frame on its own. A
+    batch in another encoder's form goes through :func:`~swarm.messages.decode`, as does
+    any frame the pass does not read (which gives its precise error); no frame of a valid
+    batch is beyond FAST_MAX_BYTES (MAX_BLOB)."""
+
+    def __init__(self, robots: Sequence[str]) -> None:
+        self.robots = tuple(robots)
+        self._wanted = set(self.robots)
+        encoded = [name.encode() for name in self.robots]
+        self._names_bytes = b"".join(encoded)
+        self._names_at = np.cumsum([0, *map(len, encoded)], dtype=np.int64)
+        self._names = np.empty((_BATCH_CAPACITY, 2), dtype=np.int64)
+        self._frames = np.empty((_BATCH_CAPACITY, 2), dtype=np.int64)
+        self._matches = np.empty((_BATCH_CAPACITY, 5), dtype=np.int64)
+
+    def read(self, payload: bytes) -> list[tuple[str, FrameView | MessageError]]:
+        """The frames of the host's robots in the batch, in its order: each as its view,
+        or as the MessageError that reading it alone gives (the others still count);
+        MessageError if the batch itself is not a valid one."""
+        if type(payload) is not bytes:
+            payload = bytes(payload)
+        names, frames = self._names, self._frames
+        status, _, _, count = fk.index_sense_batch(payload, names, frames, SCHEMA_VERSION)
+        if status != fk.READ:
+            batch = decode(SenseBatch, payload)
+            return [
+                (name, _read_or_error(frame))
+                for name, frame in zip(batch.robots, batch.frames)
+                if name in self._wanted
+            ]
+        out = np.empty(fk.HEAD * count + len(payload))  # new: the views outlive the tick
+        rows = fk.read_wanted_frames(
+            payload,
+            names,
+            frames,
+            count,
+            self._names_bytes,
+            self._names_at,
+            out,
+            self._matches,
+            SCHEMA_VERSION,
+        )
+        read: list[tuple[str, FrameView | MessageError]] = []
+        robots = self.robots
+        for j, at, size, frame_status, k in self._matches[:rows].tolist():
+            if frame_status == fk.READ:
+                read.append((robots[j], FrameView(out[at : at + size])))
+            else:
+                start, end = frames[k]
+                read.append((robots[j], _read_or_error(payload[start:end])))
+        return read
+
+
+def _read_or_error(payload: bytes) -> FrameView | MessageError:
+    try:
+        return read_frame(payload)
+    except MessageError as exc:
+        return exc

@@ -34,7 +34,7 @@ from agents import checkpoint
 from agents.behaviors import Sonars
 from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
-from agents.frames import FrameView, read_frame
+from agents.frames import BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig
@@ -43,7 +43,6 @@ from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
     CommandBatch,
     MessageError,
-    SenseBatch,
     SonarGeometry,
     WorldState,
     decode,
@@ -121,6 +120,7 @@ class AgentHost(StopOnSignal):
         self.stop_requested = False
         self.agents: dict[str, _Agent] = {}
         self._by_sense_key: dict[str, _Agent] = {}  # each frame's agent in one lookup
+        self._batch_reader = BatchReader(options.robots)
         self.skipped_frames = 0
         self.sim_gone = False
         self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
@@ -390,6 +390,10 @@ class AgentHost(StopOnSignal):
             except MessageError as exc:
                 self.drops.drop("invalid", key, str(exc))
                 return
+        self._take_view(agent, key, frame)
+
+    def _take_view(self, agent: _Agent, key: str, frame: FrameView) -> None:
+        assert agent.core is not None
         if frame.sonar_count != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return
@@ -407,14 +411,18 @@ class AgentHost(StopOnSignal):
 
     def _take_batch(self, item: Inbound) -> None:
         try:
-            batch = decode(SenseBatch, item.payload)
+            frames = self._batch_reader.read(item.payload)
         except MessageError as exc:
             self.drops.drop("invalid", item.key, str(exc))
             return
-        for name, frame in zip(batch.robots, batch.frames):
+        for name, frame in frames:
             agent = self.agents.get(name)
-            if agent is not None:
-                self._take_frame(agent, agent.sense_key, frame)
+            if agent is None or agent.core is None:
+                continue
+            if isinstance(frame, MessageError):
+                self.drops.drop("invalid", agent.sense_key, str(frame))
+            else:
+                self._take_view(agent, agent.sense_key, frame)
 
     def _answer_again(self, agent: _Agent, tick: int) -> None:
         """The same commands again for a frame answered already: the simulator sends a

@@ -166,6 +166,24 @@ def test_truncated_and_padded_frames_are_errors():
         read_frame(payload + b"\x00")
 
 
+def edited(original: bytes, edits: list[tuple[int, int]], how: int) -> bytes:
+    """``original`` with bytes set (how 0), inserted (1), cut and one appended (2) or with
+    a bit flipped (3), at each of ``edits`` (where, value)."""
+    payload = bytearray(original)
+    for where, value in edits:
+        where %= len(payload) + 1
+        if how == 0:
+            payload[where % len(payload)] = value
+        elif how == 1:
+            payload.insert(where, value)
+        elif how == 2:
+            del payload[where % len(payload) :]
+            payload.append(value)
+        else:
+            payload[where % len(payload)] ^= 1 << (value % 8)
+    return bytes(payload)
+
+
 @settings(max_examples=400, deadline=None)
 @given(
     st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=6),
@@ -174,19 +192,7 @@ def test_truncated_and_padded_frames_are_errors():
 def test_any_bytes_give_the_decoded_view_or_decodes_error(edits, seed):
     """A frame with bytes changed, cut or grown: the view of what decode gives, or the
     MessageError that decode raises. Never anything else (no read beyond the bytes)."""
-    payload = bytearray(frame().encode())
-    for where, value in edits:
-        where %= len(payload) + 1
-        if seed == 0:
-            payload[where % len(payload)] = value
-        elif seed == 1:
-            payload.insert(where, value)
-        elif seed == 2:
-            del payload[where % len(payload) :]
-            payload.append(value)
-        else:
-            payload[where % len(payload)] ^= 1 << (value % 8)
-    data = bytes(payload)
+    data = edited(frame().encode(), edits, seed)
     try:
         expected = view_of(decode(SenseFrame, data))
     except MessageError:
