@@ -39,6 +39,19 @@ UNMEASURED = {  # targets whose figures the quick plan leaves out
 }
 
 
+def within(
+    printed: float, top: tuple[float, float], bottom: tuple[float, float], step: float
+) -> bool:
+    """Whether ``printed``, rounded to ``step``, can be a quotient of a number in ``top``
+    by one in ``bottom`` (the ranges that rounded figures stand for)."""
+    return top[0] / bottom[1] - step / 2 <= printed <= top[1] / bottom[0] + step / 2
+
+
+def rounded_us(us: int) -> tuple[float, float]:
+    """The seconds that a figure printed as ``us`` whole microseconds stands for."""
+    return (us - 0.5) * 1e-6, (us + 0.5) * 1e-6
+
+
 def run_quick_bench() -> str:
     proc = subprocess.Popen(
         [sys.executable, "-m", "swarm", "bench", "--quick"],
@@ -67,14 +80,15 @@ def test_the_quick_bench_prints_every_figure_ratio_target_and_peak_memory():
     for name, row in rows.items():
         low, median, high = int(row["min"]), int(row["median"]), int(row["max"])
         assert 0 < low <= median <= high, row.group(0)
-        # x real time is the 0.1 s tick over the median (printed to whole microseconds)
-        assert math.isclose(float(row["rtf"]), 0.1 / (median * 1e-6), rel_tol=0.01), name
+        # x real time: the 0.1 s tick over the median, which is printed rounded
+        assert within(float(row["rtf"]), (0.1, 0.1), rounded_us(median), 0.1), row.group(0)
         baseline = FIGURES[name]
         if baseline is None:
             assert row["ratio"] is None, row.group(0)
         else:
-            expected = median / int(rows[baseline]["median"])
-            assert math.isclose(float(row["ratio"]), expected, rel_tol=0.02, abs_tol=0.01), name
+            base = int(rows[baseline]["median"])
+            ratio = float(row["ratio"])
+            assert within(ratio, rounded_us(median), rounded_us(base), 0.01), row.group(0)
 
     targets = lines[lines.index("targets (issue 8; 0.1 s ticks, paper world, this machine):") + 1 :]
     values = {}
@@ -86,7 +100,7 @@ def test_the_quick_bench_prints_every_figure_ratio_target_and_peak_memory():
     assert {name for name, value in values.items() if math.isnan(value)} == UNMEASURED
     hosted = int(rows["run, 3 robots, hosted (one host)"]["median"])
     hosted_rtf = values["3 robots hosted over Zenoh, x real time"]
-    assert math.isclose(hosted_rtf, 1e5 / hosted, rel_tol=0.01)
+    assert within(hosted_rtf, (0.1, 0.1), rounded_us(hosted), 0.01)
 
     memory = lines[lines.index("peak resident memory (MiB) per process, largest of the repeats:") :]
     by_run = {}
