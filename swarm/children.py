@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm.cores import pin
+from swarm.cores import pin, relay_env
 
 log = logging.getLogger("swarm.run")
 
@@ -110,12 +110,13 @@ def start_child(
     logs: Path,
     robots: tuple[str, ...] = (),
     cores: set[int] | None = None,
-    batch: bool = False,
+    relay: bool = False,
 ) -> Child:
-    """Start ``python -m swarm ARGS``; ``cores``: the cores it stays on, ``batch``: under
-    the SCHED_BATCH policy there (swarm.cores)."""
+    """Start ``python -m swarm ARGS``; ``cores``: the cores it stays on, ``relay``: as a
+    part of a lockstep relay there (SCHED_BATCH, and Zenoh's runtime: swarm.cores)."""
     logs.mkdir(parents=True, exist_ok=True)
     path = logs / f"{name}.log"
+    relay = relay and cores is not None  # nothing of it where nothing is pinned
     with path.open("wb") as fh:
         proc = subprocess.Popen(
             [sys.executable, "-m", "swarm", *args],
@@ -123,9 +124,9 @@ def start_child(
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             start_new_session=True,
-            env=child_env(),
+            env=relay_env(child_env()) if relay else child_env(),
         )
-    pin(proc.pid, cores, batch)  # its threads, all started later, inherit both
+    pin(proc.pid, cores, relay)  # its threads, all started later, inherit both
     return Child(name, proc, path, robots)
 
 

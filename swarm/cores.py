@@ -23,10 +23,16 @@ threads inherit it). A woken task of that policy does not preempt the running on
 waits until that one blocks (or its time slice ends). A relay on one core then runs
 strictly in turn: the simulator ends its tick's work and waits, then the host does its
 turn and waits, instead of being interrupted at each of its puts by the threads its
-samples woke, each of which would then find the caches filled by the others. Measured
-(docs/performance.md): a hosted 3-robot run ticks about a quarter faster, one with one
-process per agent about a tenth. Nothing else changes: each process keeps its share of
-the core, and the results are the same.
+samples woke, each of which would then find the caches filled by the others. And they
+run Zenoh's receiving, accepting and linking tasks on one thread (``RELAY_ZENOH_RUNTIME``,
+unless ``ZENOH_RUNTIME`` is set already): with the default runtime, two receiving
+threads and an accepting or linking one woke at every tick. Measured
+(docs/performance.md): the policy makes a hosted 3-robot run tick about a fifth faster,
+one with one process per agent about a tenth; the runtime takes a hosted 3-robot tick
+another 7 % lower. Nothing else changes: each process keeps its share of the core, and
+the results are the same. (One receiving thread is what the router must not have, see
+``swarm router``: a link whose close blocks holds the others; on loopback, where a dead
+process's links close at once, the fault tests pass with it.)
 
 ``swarm run --no-pin-cores`` leaves it all to the scheduler, as experiments do when
 they run several worlds at once.
@@ -38,6 +44,13 @@ import logging
 import os
 
 log = logging.getLogger("swarm.cores")
+
+RELAY_ZENOH_RUNTIME = "(rx: (worker_threads: 1), acc: (handover: rx), net: (handover: rx))"
+
+
+def relay_env(env: dict[str, str]) -> dict[str, str]:
+    """``env`` for a process of a lockstep relay on pinned cores (see above)."""
+    return {"ZENOH_RUNTIME": RELAY_ZENOH_RUNTIME, **env}
 
 
 def allowed_cores() -> list[int]:

@@ -151,7 +151,7 @@ class SwarmRun:
         self.sim_cores, self.host_cores = (
             placement(hosts) if options.pin_cores else (None, [None] * hosts)
         )
-        self.batch = options.rtf is None  # a lockstep relay (swarm.cores)
+        self.relay = options.rtf is None  # a lockstep relay (swarm.cores)
 
     # ---- signals --------------------------------------------------------------------------
 
@@ -199,7 +199,7 @@ class SwarmRun:
         for name in self._observers():
             args += ["--observer", name]
         args += ["--rtf", "max" if o.rtf is None else str(o.rtf)]
-        return start_child("sim", args, o.out / "logs", cores=self.sim_cores, batch=self.batch)
+        return start_child("sim", args, o.out / "logs", cores=self.sim_cores, relay=self.relay)
 
     def _start_recorder(self, endpoint: str) -> Part:
         o = self.options
@@ -235,7 +235,7 @@ class SwarmRun:
             "--connect",
             endpoint,
         ]
-        return start_child(name, args, o.out / "logs", robots, cores, self.batch)
+        return start_child(name, args, o.out / "logs", robots, cores, self.relay)
 
     def _start_thread(self, name: str, part: Runnable, bus: Bus, robots: tuple[str, ...]) -> Part:
         return ThreadChild(

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from swarm.children import log_tail
-from swarm.cores import allowed_cores, pin, placement
+from swarm.cores import RELAY_ZENOH_RUNTIME, allowed_cores, pin, placement
 from tests.procs import children as children_of
 from tests.procs import gone
 
@@ -96,7 +96,9 @@ def test_another_seed_gives_other_numbers(two_runs, tmp_path):
     ]
 
 
-def start_long_run(out: Path, until: str, *extra: str) -> tuple[subprocess.Popen[str], list[int]]:
+def start_long_run(
+    out: Path, until: str, *extra: str, env: dict[str, str] | None = None
+) -> tuple[subprocess.Popen[str], list[int]]:
     """A 2-hour ``swarm run`` in the background, and its children's PIDs once its log says
     ``until``."""
     proc = subprocess.Popen(
@@ -118,6 +120,7 @@ def start_long_run(out: Path, until: str, *extra: str) -> tuple[subprocess.Popen
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,
+        env=env,
     )
     assert proc.stdout is not None
     for line in proc.stdout:
@@ -248,6 +251,21 @@ def _role(pid: int) -> str:
     return words[3].decode()  # python -m swarm ROLE ...
 
 
+def _environ(pid: int) -> dict[str, str]:
+    pairs = Path(f"/proc/{pid}/environ").read_bytes().split(b"\0")
+    return dict(p.decode(errors="replace").split("=", 1) for p in pairs if b"=" in p)
+
+
+def _thread_names(pid: int) -> list[str]:
+    names = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            names.append((task / "comm").read_text().strip())
+        except FileNotFoundError:
+            continue  # a thread that has just ended
+    return names
+
+
 def _policies(pid: int) -> set[int]:
     """The scheduling policies of all of a process's threads (its Zenoh threads among
     them: the process's main thread alone would not show that they inherit it)."""
@@ -265,20 +283,28 @@ def _policies(pid: int) -> set[int]:
 @pytest.mark.parametrize("clock", ["lockstep", "realtime"])
 def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path, clock):
     """swarm.cores: the simulator on the first allowed core, the agents on the others in
-    turn (then the simulator's); with a single core, nobody is pinned. In lockstep every
-    thread of theirs runs under SCHED_BATCH, in real time under the default policy."""
+    turn (then the simulator's); with a single core, nobody is pinned. In lockstep on
+    pinned cores every thread of theirs runs under SCHED_BATCH, and Zenoh runs no
+    accepting or linking threads of its own (RELAY_ZENOH_RUNTIME); in real time the
+    defaults hold."""
     cores = allowed_cores()
     extra = ("--rtf", "20") if clock == "realtime" else ()
-    proc, children = start_long_run(tmp_path / "pinned", "world is running", *extra)
+    env = {k: v for k, v in os.environ.items() if k != "ZENOH_RUNTIME"}
+    proc, children = start_long_run(tmp_path / "pinned", "world is running", *extra, env=env)
     try:
         placed = {pid: (_role(pid), os.sched_getaffinity(pid)) for pid in children}
         policies = {pid: _policies(pid) for pid in children}
+        runtimes = {pid: _environ(pid).get("ZENOH_RUNTIME") for pid in children}
+        threads = {pid: _thread_names(pid) for pid in children}
     finally:
         os.kill(proc.pid, signal.SIGINT)
         proc.communicate(timeout=60)
-    batch = clock == "lockstep" and len(cores) >= 2
-    expected = {os.SCHED_BATCH} if batch else {os.SCHED_OTHER}
+    relay = clock == "lockstep" and len(cores) >= 2
+    expected = {os.SCHED_BATCH} if relay else {os.SCHED_OTHER}
     assert all(found == expected for found in policies.values()), policies
+    assert set(runtimes.values()) == {RELAY_ZENOH_RUNTIME if relay else None}
+    own = [any(t.startswith(("acc-", "net-")) for t in names) for names in threads.values()]
+    assert own == [not relay] * len(children), threads
     sims = [given for role, given in placed.values() if role == "sim"]
     agents = sorted((min(given), len(given)) for role, given in placed.values() if role == "agent")
     assert len(sims) == 1 and len(agents) == 3

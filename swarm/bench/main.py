@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import statistics
 import subprocess
 import sys
@@ -29,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from swarm.cores import pin, placement
+from swarm.cores import pin, placement, relay_env
 from swarm.run import default_agents_per_process
 from swarm.transport import free_port, loopback_endpoint
 
@@ -150,11 +151,12 @@ def _run_pair(server: list[str], clients: list[list[str]], timeout: float = 600)
     of."""
     server_cores, client_cores = placement(len(clients))
     procs = []
+    env = relay_env(dict(os.environ)) if server_cores is not None else None
     for command, cores in zip(clients, client_cores):
-        procs.append(subprocess.Popen(command, stdout=subprocess.DEVNULL))
+        procs.append(subprocess.Popen(command, stdout=subprocess.DEVNULL, env=env))
         pin(procs[-1].pid, cores, batch=True)
     try:
-        main = subprocess.Popen(server, stdout=subprocess.PIPE, text=True)
+        main = subprocess.Popen(server, stdout=subprocess.PIPE, text=True, env=env)
         pin(main.pid, server_cores, batch=True)
         try:
             stdout, _ = main.communicate(timeout=timeout)
