@@ -295,7 +295,8 @@ def run(
         typer.Option(
             help="Keep the simulator and each agent process on cores of their own (over "
             "Zenoh, with two cores or more): a lockstep tick is a relay, and each part then "
-            "finds its caches as it left them."
+            "finds its caches as it left them. In lockstep they also run under SCHED_BATCH, "
+            "with Zenoh's receiving tasks on one thread (swarm/cores.py)."
         ),
     ] = True,
     log_level: LogLevelOpt = "warning",
