@@ -391,7 +391,7 @@ def _key(buf: bytes, p: int, name: bytes) -> int:
     return end
 
 
-@compiled
+@partial(compiled, depends_on=(frame_layout,))  # EXACT, through _integer
 def index_sense_batch(
     buf: bytes, names: np.ndarray, frames: np.ndarray, schema_version: int
 ) -> tuple[int, int, float, int]:
@@ -445,25 +445,22 @@ def index_sense_batch(
 
 
 @partial(compiled, depends_on=(frame_layout,))
-def read_wanted_frames(
+def match_wanted(
     buf: bytes,
     names: np.ndarray,
-    frames: np.ndarray,
     count: int,
     wanted: bytes,
     wanted_at: np.ndarray,
-    out: np.ndarray,
+    frames: np.ndarray,
     matches: np.ndarray,
-    schema_version: int,
-) -> int:
-    """Read the frames of the wanted robots among the ``count`` of a batch indexed by
-    :func:`index_sense_batch`, as :func:`read_sense_frame` reads one, one after the other
-    into ``out`` (HEAD plus a frame's length each: HEAD * count + len(buf) is enough).
+) -> tuple[int, int]:
+    """(rows, floats) of the wanted robots among the ``count`` of a batch indexed by
+    :func:`index_sense_batch`: each match, in the batch's order, is a row of ``matches``:
+    (j, start in the output, length there, 0, robot's place in the batch), each frame's
+    output HEAD plus its length, one after the other; ``floats`` is their total.
     ``wanted``: their names' bytes end to end, the j-th from ``wanted_at[j]`` to
-    ``wanted_at[j + 1]``. Each match, in the batch's order, is a row of ``matches``:
-    (j, start in ``out``, length there, status, robot's place in the batch). Returns how
-    many rows. The name after the last one matched is tried first: a batch lists the
-    robots in the same order at every tick."""
+    ``wanted_at[j + 1]``. The name after the last one matched is tried first: a batch
+    lists the robots in the same order at every tick."""
     m = len(wanted_at) - 1
     at = 0
     rows = 0
@@ -478,13 +475,29 @@ def read_wanted_frames(
         if j < 0:
             continue
         guess = j + 1
-        start, end = frames[k, 0], frames[k, 1]
-        size = HEAD + end - start
+        size = HEAD + frames[k, 1] - frames[k, 0]
         matches[rows, 0] = j
         matches[rows, 1] = at
         matches[rows, 2] = size
-        matches[rows, 3] = read_sense_frame(buf[start:end], out[at : at + size], schema_version)
+        matches[rows, 3] = 0
         matches[rows, 4] = k
         at += size
         rows += 1
-    return rows
+    return rows, at
+
+
+@partial(compiled, depends_on=(frame_layout,))
+def read_matched_frames(
+    buf: bytes,
+    frames: np.ndarray,
+    matches: np.ndarray,
+    rows: int,
+    out: np.ndarray,
+    schema_version: int,
+) -> None:
+    """Read the frames of :func:`match_wanted`'s rows into ``out`` as
+    :func:`read_sense_frame` reads one; each one's status in its row's fourth column."""
+    for r in range(rows):
+        k, at, size = matches[r, 4], matches[r, 1], matches[r, 2]
+        start, end = frames[k, 0], frames[k, 1]
+        matches[r, 3] = read_sense_frame(buf[start:end], out[at : at + size], schema_version)

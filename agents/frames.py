@@ -136,21 +136,22 @@ class BatchReader:
                 for name, frame in zip(batch.robots, batch.frames)
                 if name in self._wanted
             ]
-        out = np.empty(fk.HEAD * count + len(payload))  # new: the views outlive the tick
-        rows = fk.read_wanted_frames(
-            payload,
-            names,
-            frames,
-            count,
-            self._names_bytes,
-            self._names_at,
-            out,
-            self._matches,
-            SCHEMA_VERSION,
+        matches = self._matches
+        rows, floats = fk.match_wanted(
+            payload, names, count, self._names_bytes, self._names_at, frames, matches
         )
-        read: list[tuple[str, FrameView | MessageError]] = []
         robots = self.robots
-        for j, at, size, frame_status, k in self._matches[:rows].tolist():
+        if rows > len(robots):
+            # A robot twice: one frame at a time, as read_frame bounds its array, not
+            # eight bytes for every byte of a batch that lists a robot thousands of times.
+            return [
+                (robots[j], _read_or_error(payload[frames[k, 0] : frames[k, 1]]))
+                for j, _, _, _, k in matches[:rows].tolist()
+            ]
+        out = np.empty(floats)  # new at every batch: the views outlive the tick
+        fk.read_matched_frames(payload, frames, matches, rows, out, SCHEMA_VERSION)
+        read: list[tuple[str, FrameView | MessageError]] = []
+        for j, at, size, frame_status, k in matches[:rows].tolist():
             if frame_status == fk.READ:
                 read.append((robots[j], FrameView(out[at : at + size])))
             else:

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from swarm.children import log_tail
-from swarm.cores import RELAY_ZENOH_RUNTIME, allowed_cores, pin, placement
+from swarm.cores import RELAY_ZENOH_RUNTIME, allowed_cores, pin, placement, relay_env
 from tests.procs import children as children_of
 from tests.procs import gone
 
@@ -300,7 +300,7 @@ def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path, clock
         os.kill(proc.pid, signal.SIGINT)
         proc.communicate(timeout=60)
     relay = clock == "lockstep" and len(cores) >= 2
-    expected = {os.SCHED_BATCH} if relay else {os.SCHED_OTHER}
+    expected = {os.SCHED_BATCH} if relay else {os.sched_getscheduler(0)}  # ours: inherited
     assert all(found == expected for found in policies.values()), policies
     assert set(runtimes.values()) == {RELAY_ZENOH_RUNTIME if relay else None}
     own = [any(t.startswith(("acc-", "net-")) for t in names) for names in threads.values()]
@@ -329,6 +329,12 @@ def test_the_simulator_and_each_agent_keep_to_cores_of_their_own(tmp_path, clock
 )
 def test_cores_placement(hosts, cores, sim, agents):
     assert placement(hosts, cores) == (sim, agents)
+
+
+def test_a_relays_zenoh_runtime_gives_way_to_the_users():
+    assert relay_env({"A": "1"}) == {"ZENOH_RUNTIME": RELAY_ZENOH_RUNTIME, "A": "1"}
+    own = "(rx: (worker_threads: 4))"
+    assert relay_env({"ZENOH_RUNTIME": own}) == {"ZENOH_RUNTIME": own}
 
 
 def test_pin_sets_the_cores_and_the_batch_policy_and_only_logs_a_failure(caplog):

@@ -64,14 +64,25 @@ def test_the_simulators_batches_are_read_in_two_compiled_passes():
     assert (status, tick, time, count) == (fk.READ, ENGINE.tick, ENGINE.time, len(NAMES))
     wanted = NAMES[3:0:-1]  # r3, r2, r1
     at = np.cumsum([0, *(len(n) for n in wanted)], dtype=np.int64)
-    out, matches = np.empty(fk.HEAD * count + len(payload)), np.empty((8, 5), np.int64)
-    rows = fk.read_wanted_frames(
-        payload, names, frames, count, "".join(wanted).encode(), at, out, matches, SCHEMA_VERSION
+    matches = np.empty((8, 5), np.int64)
+    rows, floats = fk.match_wanted(
+        payload, names, count, "".join(wanted).encode(), at, frames, matches
     )
     assert rows == 3
     assert matches[:3, 0].tolist() == [2, 1, 0]  # in the batch's order: r1, r2, r3
-    assert matches[:3, 3].tolist() == [fk.READ] * 3
     assert matches[:3, 4].tolist() == [1, 2, 3]
+    sizes = [fk.HEAD + len(f) for f in FRAMES[1:4]]
+    assert floats == sum(sizes) and matches[:3, 2].tolist() == sizes
+    fk.read_matched_frames(payload, frames, matches, rows, np.empty(floats), SCHEMA_VERSION)
+    assert matches[:3, 3].tolist() == [fk.READ] * 3
+
+
+def test_the_fast_paths_limits_are_decodes():
+    from agents import frames
+    from swarm import messages
+
+    assert fk._BATCH_MAX_BIN == messages.MAX_BLOB
+    assert fk._MAX_ITEMS == frames._BATCH_CAPACITY == messages._MAX_ITEMS
 
 
 @pytest.mark.parametrize(
@@ -89,11 +100,14 @@ def test_a_hosts_frames_are_read_as_decoded_in_the_batchs_order(robots):
         engine.step()
 
 
-def test_a_robot_twice_in_a_batch_gets_both_frames_in_order():
+def test_a_robot_twice_in_a_batch_gets_both_frames_in_order(monkeypatch):
+    """One frame at a time then, not one array for them all (which a batch listing a
+    robot thousands of times would make huge)."""
     payload = batch(FRAMES[:2] + FRAMES[:1], NAMES[:2] + NAMES[:1])
+    assert_as_reference(payload, NAMES[:1])
+    monkeypatch.setattr(fk, "read_matched_frames", None)  # not called: it would fail
     got = BatchReader(NAMES[:1]).read(payload)
     assert [name for name, _ in got] == [NAMES[0], NAMES[0]]
-    assert_as_reference(payload, NAMES[:1])
 
 
 def test_a_bad_frame_is_its_robots_error_and_the_others_still_count():
@@ -171,3 +185,21 @@ def test_any_bytes_give_the_decoded_frames_or_decodes_error(edits, seed):
     """A batch with bytes changed, cut or grown: what decoding it and then each frame
     gives, or decode's MessageError. Never anything else (no read beyond the bytes)."""
     assert_as_reference(edited(batch(FRAMES[:3], NAMES[:3]), edits, seed), NAMES[:3])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(st.tuples(st.integers(0, 10**6), st.integers(0, 255)), min_size=1, max_size=4),
+    st.integers(0, 3),
+)
+def test_any_bytes_of_the_batchs_own_give_the_decoded_frames_or_decodes_error(edits, seed):
+    """The same, with every edit in the batch's own bytes (its keys, numbers, names and
+    the frames' headers), none inside a frame."""
+    payload = batch(FRAMES[:3], NAMES[:3])
+    inside = set()
+    for encoded in FRAMES[:3]:
+        start = payload.index(encoded)
+        inside.update(range(start, start + len(encoded)))
+    own = [i for i in range(len(payload)) if i not in inside]
+    moved = [(own[where % len(own)], value) for where, value in edits]
+    assert_as_reference(edited(payload, moved, seed), NAMES[:3])
