@@ -105,7 +105,7 @@ class BatchReader:
     """Reads the frames of a host's robots from encoded sense batches, and keeps the
     arrays it needs for that from one batch to the next.
 
-    One compiled pass indexes a batch, a second reads the frames of the host's robots,
+    Compiled passes index a batch, find the host's robots in it and read their frames,
     instead of decoding the batch into a SenseBatch and then each frame on its own. A
     batch in another encoder's form goes through :func:`~swarm.messages.decode`, as does
     any frame the pass does not read (which gives its precise error); no frame of a valid
