@@ -39,6 +39,7 @@ from agents.scheduler import HostScheduler
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
+from swarm.inbox import Inbound, Inbox
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
     CommandBatch,
@@ -47,7 +48,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
+from swarm.transport import Endpoints, StopOnSignal
 from swarm.velocity_wire import velocity_bytes
 
 log = logging.getLogger("swarm.agent")
@@ -162,10 +163,12 @@ class AgentHost(StopOnSignal):
             self._by_sense_key[agent.keys.sense] = agent
             declared += agent.publishers()
             if not self.batch:
-                declared.append(bus.subscribe(agent.keys.sense, self.inbox, "sense"))
+                # A single robot's frames carry its ticks: its owner takes them itself.
+                one = len(self.options.robots) == 1
+                declared.append(bus.subscribe(agent.keys.sense, self.inbox, "sense", channel=one))
         self.cmd_batch: Publisher | None = None
         if self.batch:
-            declared.append(bus.subscribe(k.sense_batch, self.inbox, "batch"))
+            declared.append(bus.subscribe(k.sense_batch, self.inbox, "batch", channel=True))
             self.cmd_batch = bus.publisher(k.cmd_batch(self.host_name), express=True)
             declared.append(self.cmd_batch)
 

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import argparse
 
+from swarm.inbox import Inbox
 from swarm.keys import WorldKeys
 from swarm.messages import MessageError, SenseFrame, VelocityCommand, WorldState, decode
-from swarm.transport import Endpoints, Inbox, open_session
+from swarm.transport import Endpoints, open_session
 
 
 def steer(frame: SenseFrame) -> VelocityCommand:

@@ -32,6 +32,7 @@ from swarm.carried import DecodedStatusBatch
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.frame_layout import EXACT
+from swarm.inbox import Inbound, Inbox
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
     Clock,
@@ -45,7 +46,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, Inbound, Inbox, StopOnSignal
+from swarm.transport import Endpoints, StopOnSignal
 from swarm.velocity_wire import read_velocity
 
 log = logging.getLogger("swarm.sim")
@@ -194,6 +195,7 @@ class SimDriver(StopOnSignal):
             declared.append(bus.queryable(rk.sonar_geometry, lambda _, g=geometry: g))
         self.bus = bus
         self.inputs: list[Any] = []
+        self.channel_tag: str | None = None
         self._declare_inputs()
         declared.append(self)  # its inputs are undeclared with the rest
         declared.append(bus.token(keys.alive_sim))
@@ -204,12 +206,47 @@ class SimDriver(StopOnSignal):
         """What the simulator listens to: commands and the agents' and observers' tokens."""
         keys, bus = self.keys, self.bus
         self.inputs = [
-            bus.subscribe(keys.all_commands, self.inbox, "cmd"),
-            bus.subscribe(keys.all_cmd_batches, self.inbox, "batch"),
+            *self._command_inputs(),
             bus.watch_liveliness(keys.alive_agents, self.inbox, "agent"),
             bus.watch_liveliness(keys.alive_observers, self.inbox, "observer"),
         ]
         self.routers_checked = time.monotonic()
+
+    def _command_inputs(self) -> list[Any]:
+        """The subscriptions of the robots' commands and of the hosts' command batches; the
+        one of :attr:`channel_tag` is the inbox's channel (swarm.inbox)."""
+        keys, bus, tag = self.keys, self.bus, self.channel_tag
+        return [
+            bus.subscribe(keys.all_commands, self.inbox, "cmd", channel=tag == "cmd"),
+            bus.subscribe(keys.all_cmd_batches, self.inbox, "batch", channel=tag == "batch"),
+        ]
+
+    _CHANNELS = {
+        "cmd": "robots' frames: the robots' commands are the inbox's channel",
+        "batch": "sense batches: the command batches are the inbox's channel",
+    }
+
+    def _choose_channel(self) -> None:
+        """In lockstep, before the first tick: the subscription that the agents answer
+        through becomes the inbox's channel, the command batches when every agent takes a
+        sense batch, the robots' commands when each takes its robot's frames, neither for
+        a mix. It only makes the ticks cheaper; every subscription delivers either way."""
+        if not self.bus.channels:
+            return
+        per_robot = any(face.sense.matching for face in self.faces)
+        batched = self.batch_pub.matching
+        if per_robot == batched:
+            takers = "both robots' frames and batches" if per_robot else "no frames yet"
+            log.info("subscribers take %s: the inbox has no channel", takers)
+            return
+        self.channel_tag = "cmd" if per_robot else "batch"
+        log.info("subscribers take %s", self._CHANNELS[self.channel_tag])
+        # No command is on its way before the first tick; were one, the new subscription,
+        # declared first, would deliver it, at worst twice (a command applies the same twice).
+        old = self.inputs[:2]
+        self.inputs[:2] = self._command_inputs()
+        for entity in reversed(old):
+            entity.undeclare()
 
     def _check_routers(self) -> None:
         """Once a second, behind a router: ask which agents are alive, and if the token
@@ -474,6 +511,7 @@ class SimDriver(StopOnSignal):
 
     def _run_lockstep(self) -> None:
         names = self.engine.names
+        self._choose_channel()
         while not self._done():
             awaited = self.live_agents.intersection(names)
             self._publish_tick()

@@ -6,18 +6,21 @@ over a Zenoh session; :mod:`swarm.inproc` implements the same interface in memor
 that the same driver and agent code runs as separate processes over Zenoh or as threads
 of one process (``--transport inproc``) with the same results in lockstep.
 
-Everything received goes into an :class:`~swarm.transport.Inbox` (one blocking queue per
-participant), except queries, which a handler answers on the transport's thread.
+Everything received goes into an :class:`~swarm.inbox.Inbox` (one blocking queue per
+participant, one of its subscriptions perhaps a channel), except queries, which a
+handler answers on the transport's thread.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import zenoh
 
-from swarm.transport import Endpoints, Inbox, close_session, open_session
+from swarm.inbox import WAKE, Inbox
+from swarm.transport import Endpoints, close_session, open_session
 
 # A queryable's handler: the query's payload in, the reply's payload out (None: no reply).
 # The reply goes on the queryable's own key.
@@ -57,10 +60,15 @@ class Publisher(Protocol):
 
 class Bus(Protocol):
     name: str
+    channels: bool  # whether subscribe(channel=True) can make an inbox's channel
 
     def publisher(self, key: str, *, express: bool = False) -> Publisher: ...
 
-    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity: ...
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str, *, channel: bool = False) -> Entity:
+        """Put the samples of ``pattern`` into ``inbox`` as items of ``tag``. ``channel``:
+        the one subscription the owner's thread takes straight from the transport, where
+        it can (swarm.inbox: the one that carries a lockstep tick)."""
+        ...
 
     def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
         """Tokens matching ``pattern``; the live ones are replayed at once."""
@@ -122,6 +130,51 @@ class _ZenohPublisher:
         self._pub.undeclare()
 
 
+# A channel's FIFO holds a tick or two of samples in lockstep. Were it full (a real-time
+# owner 65536 samples behind), Zenoh's receiving thread would wait for the owner, holding
+# back all of the session's input, where a callback's queue would grow instead.
+CHANNEL_CAPACITY = 1 << 16
+
+
+def wake_key(pattern: str) -> str:
+    """A key that ``pattern`` matches: each wildcard chunk becomes ``_wake``."""
+    return "/".join("_wake" if chunk in ("*", "**") else chunk for chunk in pattern.split("/"))
+
+
+class _ChannelSubscription:
+    """A subscription whose samples ``inbox``'s owner takes from a FIFO (swarm.inbox),
+    and the session-local publisher of the DELETE samples that wake it."""
+
+    def __init__(self, session: zenoh.Session, pattern: str, inbox: Inbox, tag: str) -> None:
+        self._inbox = inbox
+        self._sub = session.declare_subscriber(
+            pattern, zenoh.handlers.FifoChannel(CHANNEL_CAPACITY)
+        )
+        self._waker: zenoh.Publisher | None = session.declare_publisher(
+            wake_key(pattern), allowed_destination=zenoh.Locality.SESSION_LOCAL
+        )
+        # Wakes come from other threads (callbacks, the signal watcher, the inbox's
+        # timer); the publisher must not be undeclared while one of them uses it.
+        self._waker_lock = threading.Lock()
+        inbox.attach_channel(
+            tag, self._sub.handler, self._wake, lambda: not session.is_closed(), keep=self
+        )
+
+    def _wake(self) -> None:
+        with self._waker_lock:
+            if self._waker is not None:
+                self._waker.delete(attachment=WAKE)
+
+    def undeclare(self) -> None:
+        try:
+            self._inbox.detach_channel(self._sub.undeclare)
+        finally:
+            with self._waker_lock:
+                waker, self._waker = self._waker, None
+            if waker is not None:
+                waker.undeclare()
+
+
 class ZenohBus:
     """A :class:`Bus` over one Zenoh session. Samples and data are sent reliably with
     congestion control BLOCK: in lockstep none may be lost."""
@@ -129,6 +182,7 @@ class ZenohBus:
     def __init__(self, session: zenoh.Session, name: str = "zenoh") -> None:
         self.session = session
         self.name = name
+        self.channels = True
 
     @classmethod
     def open(cls, endpoints: Endpoints, name: str = "zenoh") -> ZenohBus:
@@ -137,7 +191,9 @@ class ZenohBus:
     def publisher(self, key: str, *, express: bool = False) -> Publisher:
         return _ZenohPublisher(self.session, key, express)
 
-    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str, *, channel: bool = False) -> Entity:
+        if channel and not inbox.has_channel:
+            return _ChannelSubscription(self.session, pattern, inbox, tag)
         return self.session.declare_subscriber(pattern, inbox.callback(tag))
 
     def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:

@@ -25,7 +25,7 @@ import zenoh
 
 from swarm.bus import Entity, QueryHandler
 from swarm.carried import check_carried
-from swarm.transport import Inbound, Inbox
+from swarm.inbox import Inbound, Inbox
 
 VERIFY_ENV = "SWARM_INPROC_VERIFY"
 
@@ -238,6 +238,7 @@ class InprocBus:
     def __init__(self, network: InprocNetwork, name: str) -> None:
         self.network = network
         self.name = name
+        self.channels = False  # every item goes into its inbox's queue
         self._declared: list[Entity] = []
 
     def _keep(self, entity: Entity) -> Entity:
@@ -247,7 +248,7 @@ class InprocBus:
     def publisher(self, key: str, *, express: bool = False) -> _InprocPublisher:
         return self.network._add_publisher(key)
 
-    def subscribe(self, pattern: str, inbox: Inbox, tag: str) -> Entity:
+    def subscribe(self, pattern: str, inbox: Inbox, tag: str, *, channel: bool = False) -> Entity:
         return self._keep(self.network._add_subscriber(pattern, inbox, tag))
 
     def watch_liveliness(self, pattern: str, inbox: Inbox, tag: str) -> Entity:

@@ -31,6 +31,7 @@ from swarm.children import Part, ThreadChild, log_tail, start_child, stop_childr
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.cores import placement
 from swarm.drops import DropCounter
+from swarm.inbox import Inbox
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
 from swarm.messages import (
@@ -45,7 +46,7 @@ from swarm.messages import (
 )
 from swarm.metrics import Metrics, write_exchanges_csv, write_summary
 from swarm.progress import RunProgress
-from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint
+from swarm.transport import Endpoints, free_port, loopback_endpoint
 
 log = logging.getLogger("swarm.run")
 
@@ -134,7 +135,7 @@ class SwarmRun:
         self.names = cfg.world.names()
         self.metrics = Metrics(self.names, cfg.world.dt, options.out / "metrics.csv")
         # The books' samples wait for the monitor's next look (at most 0.25 s): waking it
-        # for each one cost an in-process run a fifth of its speed (swarm.transport.Inbox).
+        # for each one cost an in-process run a fifth of its speed (swarm.inbox.Inbox).
         # Telemetry and statuses are taken decoded when carried: in process, nobody makes
         # their bytes (swarm.carried).
         self.inbox = Inbox(quiet=tuple(self._books()), carried=("telemetry", "status_batch"))

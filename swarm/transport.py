@@ -1,4 +1,4 @@
-"""Opening Zenoh sessions, and the inbox that turns Zenoh callbacks into one blocking queue.
+"""Opening Zenoh sessions, and the base of a part that a stop signal wakes.
 
 The rest of the code receives a ready session. Defaults are embedded and loopback-only:
 peer mode, multicast scouting off, listening on ``tcp/127.0.0.1:0`` (a free port).
@@ -9,17 +9,16 @@ command line are added to it.
 from __future__ import annotations
 
 import json
-import queue
 import socket
-from collections import deque
-from collections.abc import Callable, Collection, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import zenoh
 
 from swarm.deadline import exit_if_stuck
+from swarm.inbox import Inbox
 from swarm.signals import on_stop_signal
 
 LOOPBACK_LISTEN = "tcp/127.0.0.1:0"
@@ -141,95 +140,6 @@ def free_port() -> int:
 
 def loopback_endpoint(port: int) -> str:
     return f"tcp/127.0.0.1:{port}"
-
-
-class Inbound(NamedTuple):
-    """One item of an inbox: where it came from and its bytes."""
-
-    tag: str
-    key: str
-    payload: bytes
-    alive: bool  # False for a liveliness DELETE (or a sample DELETE)
-    carried: Any = None  # in process: what the payload decodes to (see Publisher.put_with)
-
-
-class Inbox:
-    """One blocking queue fed by any number of Zenoh subscriptions.
-
-    Zenoh runs callbacks on its own threads; they only enqueue. The owner's thread takes
-    items with :meth:`get`, which blocks without polling and can be woken by :meth:`wake`
-    (for a signal or a stop request).
-
-    Items of a ``quiet`` tag do not wake the owner: they wait, in order, for its next
-    :meth:`get`, which returns them before anything else. For an owner that only keeps
-    the books (the monitor of ``swarm run``): in process, waking it for every sample
-    handed the interpreter's lock to it hundreds of times a second, which cost an
-    in-process run a fifth of its speed.
-    """
-
-    def __init__(self, quiet: Collection[str] = (), carried: Collection[str] = ()) -> None:
-        """``carried``: the tags whose items the owner takes by their carried object when
-        there is one (swarm.carried); in process, their publishers may then leave the
-        bytes unmade."""
-        self._queue: queue.SimpleQueue[Inbound] = queue.SimpleQueue()
-        self._quiet_tags = frozenset(quiet)
-        self._carried_tags = frozenset(carried)
-        self._quiet: deque[Inbound] = deque()  # appends and pops are thread-safe
-        # In process, the parts that feed this inbox may run in its owner's thread: this
-        # is called before the owner waits on an empty inbox (see agents/scheduler.py).
-        self.on_idle: Callable[[], None] | None = None
-
-    def callback(self, tag: str) -> Callable[[zenoh.Sample], None]:
-        put = self.sink(tag)
-        delete = zenoh.SampleKind.DELETE
-
-        def on_sample(sample: zenoh.Sample) -> None:
-            put(
-                Inbound(tag, str(sample.key_expr), sample.payload.to_bytes(), sample.kind != delete)
-            )
-
-        return on_sample
-
-    def sink(self, tag: str) -> Callable[[Inbound], None]:
-        """What :meth:`put` does with the items of ``tag``, looked up once."""
-        return self._quiet.append if tag in self._quiet_tags else self._queue.put
-
-    def takes_carried(self, tag: str) -> bool:
-        return tag in self._carried_tags
-
-    def put(self, item: Inbound) -> None:
-        if item.tag in self._quiet_tags:
-            self._quiet.append(item)
-        else:
-            self._queue.put(item)
-
-    def wake(self, tag: str = "wake") -> None:
-        self._queue.put(Inbound(tag, "", b"", True))
-
-    def drain(self) -> list[Inbound]:
-        """Everything queued right now, without blocking."""
-        items = []
-        while self._quiet:
-            items.append(self._quiet.popleft())
-        queued = self._queue
-        while not queued.empty():  # only the owner takes: what is there stays there
-            items.append(queued.get_nowait())
-        return items
-
-    def idle(self) -> None:
-        """Let the parts run that wait for this inbox's owner (nothing over Zenoh)."""
-        if self.on_idle is not None:
-            self.on_idle()
-
-    def get(self, timeout: float | None = None) -> Inbound | None:
-        if self._quiet:
-            return self._quiet.popleft()
-        if self.on_idle is not None and self._queue.empty():
-            self.on_idle()
-        try:
-            return self._queue.get(timeout=timeout)
-        except queue.Empty:
-            return self._quiet.popleft() if self._quiet else None
 
 
 class StopOnSignal:

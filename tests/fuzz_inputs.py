@@ -34,10 +34,10 @@ with atheris.instrument_imports(exclude=COMPILED):
     from simulator.driver import SimDriver, SimOptions
     from swarm.config import load_config
     from swarm.drops import DropCounter
+    from swarm.inbox import Inbound
     from swarm.inproc import InprocNetwork
     from swarm.keys import WorldKeys
     from swarm.messages import MESSAGE_TYPES, MessageError, decode
-    from swarm.transport import Inbound
 
 logging.disable(logging.CRITICAL)  # drops are logged: keep the fuzzer's output readable
 

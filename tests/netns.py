@@ -26,8 +26,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from swarm.inbox import Inbound
 from swarm.messages import ExchangeEvent, MessageError, decode
-from swarm.transport import Inbound
 from tests.procs import Observer, ProcessGroup
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -18,9 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from swarm.inbox import Inbox
 from swarm.keys import WorldKeys
 from swarm.messages import MessageError, Odometry, RobotStatus, WorldState, decode
-from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint, open_session
+from swarm.transport import Endpoints, free_port, loopback_endpoint, open_session
 
 DEADLINE_S = 120.0
 

@@ -19,9 +19,10 @@ from typing import Any
 
 from rosbags.typesys import Stores, get_typestore
 
+from swarm.inbox import Inbox
 from swarm.keys import WorldKeys
 from swarm.messages import SenseFrame, VelocityCommand, decode
-from swarm.transport import Endpoints, Inbox, close_session, open_session
+from swarm.transport import Endpoints, close_session, open_session
 from tests.procs import ProcessGroup, new_endpoint
 from tests.standin_ros2_robot import odometry_cdr, twist_of
 

@@ -1,6 +1,7 @@
-"""One seeded lockstep run, five layouts, the same results: one process per agent over
-Zenoh, three agents hosted in one process over Zenoh (batched samples), and everything
-in one process on the in-memory bus, in one host or several. So experiment results
+"""One seeded lockstep run, six layouts, the same results: one process per agent over
+Zenoh, three agents hosted in one process over Zenoh (batched samples), two hosted and
+one alone over Zenoh, and everything in one process on the in-memory bus, in one host
+or several. So experiment results
 computed in process are the distributed system's results."""
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from tests.test_integration_run import numbers, swarm_run
 LAYOUTS = {
     "zenoh, one agent per process": ("--transport", "zenoh"),
     "zenoh, three agents hosted": ("--transport", "zenoh", "--agents-per-process", "3"),
+    "zenoh, two agents hosted and one alone": ("--transport", "zenoh", "--agents-per-process", "2"),
     "inproc, one host for all agents (the default)": ("--transport", "inproc"),
     "inproc, one host per agent": ("--transport", "inproc", "--agents-per-process", "1"),
     "inproc, two agents hosted": ("--transport", "inproc", "--agents-per-process", "2"),
@@ -66,7 +68,26 @@ def test_the_summary_says_which_layout_ran(runs):
         (s["transport"], s["agents_per_process"])
         for s in (json.loads((out / "summary.json").read_text()) for out in runs.values())
     }
-    assert seen == {("zenoh", 1), ("zenoh", 3), ("inproc", 3), ("inproc", 1), ("inproc", 2)}
+    assert seen == {
+        ("zenoh", 1),
+        ("zenoh", 3),
+        ("zenoh", 2),
+        ("inproc", 3),
+        ("inproc", 1),
+        ("inproc", 2),
+    }
+
+
+def test_the_simulator_takes_what_the_agents_answer_through_from_a_channel(runs):
+    """swarm.inbox: the subscription of the agents' answers is the simulator's channel
+    where they all answer through one kind, and none is where they mix."""
+    expected = {
+        "zenoh, one agent per process": "the robots' commands are the inbox's channel",
+        "zenoh, three agents hosted": "the command batches are the inbox's channel",
+        "zenoh, two agents hosted and one alone": "robots' frames and batches: the inbox has no",
+    }
+    for name, line in expected.items():
+        assert line in (runs[name] / "logs" / "sim.log").read_text(), name
 
 
 def test_hosted_agents_run_in_one_process_and_log_it(runs):

@@ -242,6 +242,7 @@ def test_two_worlds_share_a_network_without_crosstalk(procs):
 def test_driver_streams_and_clock_match_the_sense_frames(procs):
     """Subscribing to the driver-style keys makes the simulator publish them, with the
     same readings as the sense frame of the same tick."""
+    from swarm.inbox import Inbox
     from swarm.messages import (
         Clock,
         Fiducials,
@@ -251,7 +252,6 @@ def test_driver_streams_and_clock_match_the_sense_frames(procs):
         SonarScan,
         TaskState,
     )
-    from swarm.transport import Inbox
 
     ep, wid = new_endpoint(), "streams"
     start_sim(procs, ep, wid, "--robots", "2", "--duration", "20")

@@ -8,9 +8,10 @@ import pytest
 
 from swarm.bus import ZenohBus
 from swarm.carried import CarriedMismatch, DecodedStatusBatch, check_carried
+from swarm.inbox import Inbox
 from swarm.inproc import InprocNetwork
 from swarm.messages import RobotStatus, StatusBatch, Telemetry, VelocityCommand
-from swarm.transport import Endpoints, Inbox, free_port, loopback_endpoint
+from swarm.transport import Endpoints, free_port, loopback_endpoint
 from swarm.velocity_wire import velocity_bytes
 
 

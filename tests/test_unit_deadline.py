@@ -11,7 +11,8 @@ from tests.procs import exited_within
 
 STUCK = """
 import threading
-from swarm.transport import Inbox, StopOnSignal
+from swarm.transport import StopOnSignal
+from swarm.inbox import Inbox
 
 class Part(StopOnSignal):
     def __init__(self):

@@ -9,9 +9,9 @@ import pytest
 
 from simulator.driver import SMALL_BATCH, SimDriver, SimOptions
 from swarm.config import load_config
+from swarm.inbox import Inbound
 from swarm.keys import WorldKeys
 from swarm.messages import CommandBatch, TaskCommand, VelocityCommand
-from swarm.transport import Inbound
 
 KEYS = WorldKeys("cmds")
 

@@ -14,9 +14,9 @@ from agents.host import AgentHost, AgentOptions, _Agent
 from simulator.engine import Engine
 from swarm.config import load_config
 from swarm.drops import DropCounter
+from swarm.inbox import Inbound
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
-from swarm.transport import Inbound
 
 CFG = load_config("paper")
 KEYS = WorldKeys("frames")

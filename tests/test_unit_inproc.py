@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from swarm.inbox import Inbox
 from swarm.inproc import InprocNetwork
-from swarm.transport import Inbox
 
 
 def _items(inbox: Inbox) -> list[tuple[str, str, bytes, bool]]:

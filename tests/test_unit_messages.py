@@ -16,6 +16,7 @@ from swarm.config import (
     load_config,
     with_robots,
 )
+from swarm.inbox import Inbound
 from swarm.messages import (
     MESSAGE_TYPES,
     SCHEMA_VERSION,
@@ -46,7 +47,6 @@ from swarm.messages import (
     decode,
     decode_any,
 )
-from swarm.transport import Inbound
 
 ODOM = Odometry(1.5, 2.0, 3.0, -0.5, 0.25, -0.1)
 SONAR = SonarScan(1.5, (0.5, 5.0, 1.25))

@@ -17,8 +17,10 @@ import time
 
 import zenoh
 
+from swarm.bus import ZenohBus
+from swarm.inbox import Inbox
 from swarm.keys import WorldKeys
-from swarm.transport import Endpoints, Inbox, open_session
+from swarm.transport import Endpoints, open_session
 
 
 def sim(args: argparse.Namespace) -> None:
@@ -28,7 +30,8 @@ def sim(args: argparse.Namespace) -> None:
     inbox = Inbox()
     block = zenoh.CongestionControl.BLOCK
     commands = keys.all_cmd_batches if args.batch else keys.all_commands
-    sub = session.declare_subscriber(commands, inbox.callback("cmd"))
+    # The one subscription the agents answer through is the inbox's channel, as in a run.
+    sub = ZenohBus(session).subscribe(commands, inbox, "cmd", channel=True)
     sense_keys = [keys.sense_batch] if args.batch else [keys.robot(n).sense for n in names]
     pubs = [
         session.declare_publisher(key, congestion_control=block, express=True) for key in sense_keys
@@ -78,13 +81,15 @@ def agent(args: argparse.Namespace) -> None:
     inbox = Inbox()
     block = zenoh.CongestionControl.BLOCK
     entities: list = []
+    bus = ZenohBus(session)
     if args.batch:
-        entities.append(session.declare_subscriber(keys.sense_batch, inbox.callback("sense")))
+        entities.append(bus.subscribe(keys.sense_batch, inbox, "sense", channel=True))
         key = keys.cmd_batch(f"host-{robots[0].name}")
         pubs = {"": session.declare_publisher(key, congestion_control=block, express=True)}
     else:
         for rk in robots:
-            entities.append(session.declare_subscriber(rk.sense, inbox.callback("sense")))
+            one = len(robots) == 1  # as a host: a single robot's frames are its channel
+            entities.append(bus.subscribe(rk.sense, inbox, "sense", channel=one))
         pubs = {
             rk.sense: session.declare_publisher(rk.cmd_vel, congestion_control=block, express=True)
             for rk in robots

@@ -27,6 +27,7 @@ from swarm.bridge.inputs import DriverInputs
 from swarm.bridge.topics import RosKeys
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
+from swarm.inbox import Inbound, Inbox
 from swarm.keys import WorldKeys
 from swarm.messages import (
     Clock,
@@ -40,8 +41,6 @@ from swarm.messages import (
 from swarm.signals import on_stop_signal
 from swarm.transport import (
     Endpoints,
-    Inbound,
-    Inbox,
     close_session,
     declare_liveliness_watch,
     open_session,

@@ -12,10 +12,11 @@ from typing import Any
 import msgpack
 
 from swarm import __version__
+from swarm.inbox import Inbox
 from swarm.keys import WorldKeys
 from swarm.recording.logfile import FLUSH_PERIOD_S, LogWriter, Sample
 from swarm.signals import on_stop_signal
-from swarm.transport import Endpoints, Inbox, close_session, open_session
+from swarm.transport import Endpoints, close_session, open_session
 
 log = logging.getLogger("swarm.record")
 

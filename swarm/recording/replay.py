@@ -16,10 +16,11 @@ from typing import Any
 
 import zenoh
 
+from swarm.inbox import Inbox
 from swarm.keys import ROOT, WorldKeys
 from swarm.recording.logfile import LogReader
 from swarm.signals import on_stop_signal
-from swarm.transport import Endpoints, Inbox, close_session, open_session
+from swarm.transport import Endpoints, close_session, open_session
 
 log = logging.getLogger("swarm.replay")
 
