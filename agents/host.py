@@ -193,6 +193,9 @@ class AgentHost(StopOnSignal):
         end = self._loop() if scheduler is None else self._driven(scheduler)
         if self.skipped_frames or self.drops.total:
             log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
+        if self.inbox.has_channel:
+            taken = self.inbox.channel_items
+            log.info("%s: %d samples came through the inbox's channel", self.host_name, taken)
         for agent in self.agents.values():
             core = agent.core
             if core is not None and core.last_frame is not None:

@@ -174,6 +174,11 @@ class SimDriver(StopOnSignal):
                 self.engine.tick,
                 self.drops.as_dict() or 0,
             )
+            if self.channel_tag is not None:
+                taken = self.inbox.channel_items
+                log.info(
+                    "%d samples came through the inbox's channel (%s)", taken, self.channel_tag
+                )
             return 0
         finally:
             bus.close([*declared, *faces])

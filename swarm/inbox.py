@@ -67,23 +67,28 @@ class SampleChannel(Protocol):
     def recv(self) -> zenoh.Sample: ...
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class _Channel:
     """An attached channel: its tag, its FIFO, how to wake the owner blocked on it, whether
-    its session is open, and what must live as long as it does."""
+    its session is open, what must live as long as it does, and how many items it gave."""
 
     tag: str
     fifo: SampleChannel
     wake: Callable[[], None]
     alive: Callable[[], bool]
     keep: object
+    items: int = 0
 
     def item(self, sample: zenoh.Sample) -> Inbound | None:
         """The sample as an item; None for a wake."""
         key, payload = str(sample.key_expr), sample.payload.to_bytes()
         if sample.kind == zenoh.SampleKind.PUT:
+            self.items += 1
             return Inbound(self.tag, key, payload, True)
-        return None if is_wake(sample) else Inbound(self.tag, key, payload, False)
+        if is_wake(sample):
+            return None
+        self.items += 1
+        return Inbound(self.tag, key, payload, False)
 
     def take(self) -> Inbound | None:
         """The next item in the FIFO now, past any wakes; None if there is none."""
@@ -118,6 +123,7 @@ class Inbox:
         # is called before the owner waits on an empty inbox (see agents/scheduler.py).
         self.on_idle: Callable[[], None] | None = None
         self._channel: _Channel | None = None
+        self._detached_items = 0  # what detached channels gave
         self._timing = threading.Event()  # set when an owner blocks with a timeout
         # While the owner blocks on the channel: until when (inf: no timeout), else None.
         # Set before the owner's last look at the queue, so that an item put after that
@@ -168,6 +174,12 @@ class Inbox:
     def has_channel(self) -> bool:
         return self._channel is not None
 
+    @property
+    def channel_items(self) -> int:
+        """How many items this inbox's channels have given (for the parts' end logs)."""
+        channel = self._channel
+        return self._detached_items + (channel.items if channel is not None else 0)
+
     def attach_channel(
         self,
         tag: str,
@@ -205,12 +217,13 @@ class Inbox:
             try:
                 sample = channel.fifo.try_recv()
             except zenoh.ZError:  # closed, and empty
-                return
+                break
             if sample is None:
-                return
+                break
             item = channel.item(sample)
             if item is not None:
                 self._queue.put(item)
+        self._detached_items += channel.items
 
     def _time(self, channel: _Channel) -> None:
         """The timer thread: wake an owner blocked on ``channel`` past its timeout. It
@@ -283,6 +296,7 @@ class Inbox:
                 if queued.empty():
                     item = channel.item(channel.fifo.recv())  # None: woken
             except zenoh.ZError as exc:  # its subscription is gone: the queue alone, then
+                self._detached_items += channel.items
                 log.warning(
                     "the %s channel closed (%s); its inbox waits on its queue", channel.tag, exc
                 )

@@ -7,6 +7,7 @@ computed in process are the distributed system's results."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -86,8 +87,24 @@ def test_the_simulator_takes_what_the_agents_answer_through_from_a_channel(runs)
         "zenoh, three agents hosted": "the command batches are the inbox's channel",
         "zenoh, two agents hosted and one alone": "robots' frames and batches: the inbox has no",
     }
+    ticks = 3000  # 300 s of 0.1 s ticks: at least one sample of each tick came that way
     for name, line in expected.items():
-        assert line in (runs[name] / "logs" / "sim.log").read_text(), name
+        logs = runs[name] / "logs"
+        sim_log = (logs / "sim.log").read_text()
+        assert line in sim_log, name
+        assert (_channel_items(sim_log) >= ticks) == (
+            name != "zenoh, two agents hosted and one alone"
+        )
+        hosts = [p for p in logs.glob("*.log") if p.name != "sim.log"]
+        assert hosts, name
+        for host in hosts:  # every host, batched or alone, takes its frames from a channel
+            assert _channel_items(host.read_text()) >= ticks, (name, host.name)
+
+
+def _channel_items(log: str) -> int:
+    """What a part's end log says came through its inbox's channel (0 if it had none)."""
+    found = re.search(r"(\d+) samples came through the inbox's channel", log)
+    return int(found.group(1)) if found else 0
 
 
 def test_hosted_agents_run_in_one_process_and_log_it(runs):

@@ -122,6 +122,7 @@ def test_a_channel_delivers_its_samples_in_order_beside_the_callbacks_items(buse
     assert {(i.key, i.alive) for i in hot_items} == {("t/hot/a", True)}
     assert [(i.tag, i.payload) for i in got if i.tag == "cold"] == [("cold", b"c")]
     assert inbox.get(timeout=0) is None
+    assert inbox.channel_items == 5
 
 
 def test_an_owner_blocked_on_the_channel_wakes_for_another_subscriptions_item(buses):
@@ -207,6 +208,7 @@ def test_undeclaring_the_channel_keeps_what_it_held(buses):
     channel.undeclare()
     assert not inbox.has_channel
     assert [i.payload for i in inbox.drain()] == [b"\x00", b"\x01", b"\x02"]
+    assert inbox.channel_items == 3  # counted when they moved into the queue
     inbox.put(_item("world", 9))
     assert inbox.get(timeout=5).payload == bytes([9])  # the queue alone, from now on
 
