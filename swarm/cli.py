@@ -216,8 +216,10 @@ def agent(
     ] = 60.0,
     log_level: LogLevelOpt = "info",
 ) -> None:
-    """Run agents: behaviours, Q-learning and (hybrid) the knowledge exchange. Each
-    --robot gets its own agent, with its own state and random streams, in this process."""
+    """Run agents: behaviours, Q-learning and (hybrid) the knowledge exchange.
+
+    Each --robot gets its own agent, with its own state and random streams, in this
+    process."""
     die_with_parent()
     setup_logging(log_level, f"agent-{robot[0]}" if len(robot) == 1 else f"agents-{robot[0]}")
     cfg = get_config(world, robots)
@@ -301,8 +303,9 @@ def run(
     ] = True,
     log_level: LogLevelOpt = "warning",
 ) -> None:
-    """Start a simulator and agent processes on loopback; write summary.json, metrics.csv
-    and plots to --out."""
+    """Start a simulator and agent processes on loopback, and write their results.
+
+    --out gets summary.json, metrics.csv and the plots."""
     die_with_parent()
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
@@ -408,7 +411,15 @@ def print_summary(summary: dict, out: Path) -> None:
     table.add_row("all", f"{totals['task_points']:.1f}", str(totals["deaths"]), "", "")
     console = Console()
     console.print(table)
-    console.print(f"results in {out}/ (summary.json, metrics.csv, and plots)")
+    # Not folded at the terminal's width: scripts read this line.
+    console.print(f"results in {out}/ ({', '.join(written_files(out))})", soft_wrap=True)
+
+
+def written_files(out: Path) -> list[str]:
+    """What a run left in ``out``, for its last line: the tables first, then the rest."""
+    first = ("summary.json", "metrics.csv", "exchanges.csv")
+    names = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
+    return [n for n in first if n in names] + [n for n in names if n not in first]
 
 
 @app.command()
@@ -674,8 +685,10 @@ def certs(
     ] = None,
     days: Annotated[int, typer.Option(min=1, help="Validity of the certificates.")] = 825,
 ) -> None:
-    """Make a CA, a certificate per process (or passwords), the router's configuration with
-    its access-control list, and each process's client configuration (docs/security.md)."""
+    """Make the certificates (or passwords) and Zenoh configurations of a secure deployment.
+
+    A CA, a certificate per process, the router's configuration with its access-control
+    list, and each process's client configuration (docs/security.md)."""
     from swarm.certs import CertError, write_deployment
 
     robots = robot or ["r0", "r1", "r2"]

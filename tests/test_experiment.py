@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -40,6 +41,17 @@ def test_tests_match_scipy_on_known_data():
     assert (c.mannwhitney_u, c.mannwhitney_p) == pytest.approx((u.statistic, u.pvalue))
     assert c.welch_t > 3 and c.welch_p < 0.01
     assert math.isnan(compare("a", [1.0], "b", [2.0, 3.0]).welch_p)
+
+
+def test_trials_with_one_value_are_compared_without_a_warning_on_the_terminal():
+    # Every hybrid trial's robots lived 60 s: scipy warns of precision loss, which the
+    # report's user would see amid the progress display.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        c = compare("hybrid", [60.0, 60.0], "rl", [58.0, 75.4])
+    with pytest.warns(RuntimeWarning, match="Precision loss"):
+        t = stats.ttest_ind([60.0, 60.0], [58.0, 75.4], equal_var=False)
+    assert (c.welch_t, c.welch_p) == pytest.approx((t.statistic, t.pvalue))
 
 
 def test_first_lasting_lead():

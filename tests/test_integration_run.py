@@ -45,12 +45,16 @@ def two_runs(tmp_path_factory):
         out = base / name
         done = swarm_run(out, "--duration", "90", "--seed", "7", "--mode", "rl")
         assert done.returncode == 0, done.stderr
-        results.append(out)
+        results.append((out, done.stdout))
     return results
 
 
 def test_run_writes_summary_metrics_and_plots(two_runs):
-    out = two_runs[0]
+    out, stdout = two_runs[0]
+    assert stdout.rstrip().splitlines()[-1] == (
+        f"results in {out}/ (summary.json, metrics.csv, levels.png, logs/, paths.png, "
+        "performance.png, thresholds.png)"
+    )
     summary = json.loads((out / "summary.json").read_text())
     for key in ("duration_s", "wall_s", "real_time_factor", "seed", "mode", "robots"):
         assert key in summary
@@ -78,20 +82,24 @@ def test_run_writes_summary_metrics_and_plots(two_runs):
 
 
 def test_same_seed_gives_the_same_numbers(two_runs):
-    a, b = (json.loads((out / "summary.json").read_text()) for out in two_runs)
+    (out_a, _), (out_b, _) = two_runs
+    a, b = (json.loads((out / "summary.json").read_text()) for out in (out_a, out_b))
     assert numbers(a) == numbers(b)
-    assert (two_runs[0] / "metrics.csv").read_text() == (two_runs[1] / "metrics.csv").read_text()
+    assert (out_a / "metrics.csv").read_text() == (out_b / "metrics.csv").read_text()
 
 
 def test_another_seed_gives_other_numbers(two_runs, tmp_path):
     done = swarm_run(tmp_path / "c", "--duration", "90", "--seed", "8", "--no-plots")
     assert done.returncode == 0, done.stderr
-    a = json.loads((two_runs[0] / "summary.json").read_text())
+    # The last line names what the run wrote: no plots here.
+    assert done.stdout.rstrip().splitlines()[-1].endswith("(summary.json, metrics.csv, logs/)")
+    out_a = two_runs[0][0]
+    a = json.loads((out_a / "summary.json").read_text())
     c = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert [r["thresholds"] for r in a["robots"]] != [r["thresholds"] for r in c["robots"]]
     # The world's draws differ too: spawn points, hence the first positions.
     first = lambda out: (out / "metrics.csv").read_text().splitlines()[1:4]  # noqa: E731
-    assert [row.split(",")[12:14] for row in first(two_runs[0])] != [
+    assert [row.split(",")[12:14] for row in first(out_a)] != [
         row.split(",")[12:14] for row in first(tmp_path / "c")
     ]
 

@@ -46,8 +46,12 @@ def compare(name_a: str, a: Sequence[float], name_b: str, b: Sequence[float]) ->
     """Welch's t-test and the Mann-Whitney U test of a against b (two-sided)."""
     if len(a) < 2 or len(b) < 2:
         return Comparison(name_a, name_b, math.nan, math.nan, math.nan, math.nan)
-    t = stats.ttest_ind(a, b, equal_var=False)
-    u = stats.mannwhitneyu(a, b, alternative="two-sided")
+    with warnings.catch_warnings():
+        # Trials with the same value (every trial's robots living to the end, say) make
+        # scipy warn of precision loss on the user's terminal; the test stands as it is.
+        warnings.simplefilter("ignore", RuntimeWarning)
+        t = stats.ttest_ind(a, b, equal_var=False)
+        u = stats.mannwhitneyu(a, b, alternative="two-sided")
     return Comparison(
         name_a, name_b, float(t.statistic), float(t.pvalue), float(u.statistic), float(u.pvalue)
     )
