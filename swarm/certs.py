@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from swarm.files import make_folder
 from swarm.keys import check_name
 
 AUTHS = ("tls", "usrpwd")
@@ -321,7 +322,7 @@ def write_deployment(
     """
     if auth not in AUTHS:
         raise CertError(f"unknown authentication {auth!r}: {' or '.join(AUTHS)}")
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, CertError, "the credentials")
     out = out.resolve()
     names = process_names(robots, bridges)
     written: list[Path] = []

@@ -309,6 +309,8 @@ def run(
     die_with_parent()
     setup_logging(log_level, "run")
     cfg = get_config(world, robots)
+    if not cfg.world.names():
+        fail("swarm run needs at least one robot (--robots, or the world file's)")
     world_id_ok(world_id)
     from agents.learning import MODES
 
@@ -316,6 +318,7 @@ def run(
         fail(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
     if not (duration > 0 and math.isfinite(duration)):
         fail("--duration must be a positive number of simulated seconds")
+    from swarm.files import make_folder
     from swarm.run import TRANSPORTS, RunError, RunOptions, SwarmRun, default_hosting
 
     if transport not in TRANSPORTS:
@@ -325,6 +328,12 @@ def run(
 
     if out is None:
         out = Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{mode}-s{seed}"
+    try:  # before any process starts (SwarmRun.run checks them again, for its other users)
+        make_folder(out, RunError, "the run's results")
+        if record_to is not None:
+            make_folder(record_to.parent, RunError, "the recording")
+    except RunError as exc:
+        fail(str(exc))
     options = RunOptions(
         robots=len(cfg.world.names()),
         mode=mode,

@@ -31,6 +31,7 @@ from swarm.children import Part, ThreadChild, log_tail, start_child, stop_childr
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.cores import placement
 from swarm.drops import DropCounter
+from swarm.files import make_folder
 from swarm.inbox import Inbox
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
@@ -268,7 +269,9 @@ class SwarmRun:
             raise RunError("the in-process transport needs the parts to run")
         if inproc is not None and o.record is not None:
             raise RunError("the recorder is a process of its own: record over Zenoh")
-        o.out.mkdir(parents=True, exist_ok=True)
+        make_folder(o.out, RunError, "the run's results")
+        if o.record is not None:
+            make_folder(o.record.parent, RunError, "the recording")
         wall0 = time.monotonic()
         declared: list[Any] = []
         progress = None

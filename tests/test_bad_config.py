@@ -59,6 +59,23 @@ CASES = {
     "bad world id": (["sim", "--world-id", "a/b"], "cannot be part of a key"),
     "bad trial count": (["experiment", "paper", "--trials", "0"], "--trials"),
     "bad checkpoint period": (["agent", "--robot", "r0", "--checkpoint-every", "nan"], "positive"),
+    "no robot to run": (["run", "--robots", "0"], "at least one robot"),
+    # A folder that cannot be made (under a file): said before anything starts.
+    "unwritable results (run)": (["run", "--out", "{d}/exists.zlog/out"], "the run's results"),
+    "unwritable recording (run)": (
+        ["run", "--record", "{d}/exists.zlog/x.zlog", "--out", "{d}/run"],
+        "cannot write the recording",
+    ),
+    "unwritable results (experiment)": (
+        ["experiment", "quick", "--out", "{d}/exists.zlog/e"],
+        "cannot write the experiment",
+    ),
+    "unwritable log (record)": (["record", "--out", "{d}/exists.zlog/x.zlog"], "cannot write"),
+    "unwritable bag (export)": (
+        ["export", "{d}/exists.zlog", "--out", "{d}/exists.zlog/b"],
+        "cannot write the bag",
+    ),
+    "unwritable credentials (certs)": (["certs", "{d}/exists.zlog/c"], "the credentials"),
 }
 
 

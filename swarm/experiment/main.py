@@ -17,6 +17,7 @@ from swarm.experiment.protocol import Protocol
 from swarm.experiment.report import write_reports
 from swarm.experiment.results import write_tidy_csv
 from swarm.experiment.runner import Progress, run_trials
+from swarm.files import make_folder
 
 
 class ExperimentError(ValueError):
@@ -29,7 +30,7 @@ def _check_folder(protocol: Protocol, out: Path) -> None:
         before = json.loads(saved.read_text())
         if before != protocol.as_dict():
             raise ExperimentError(f"{out} holds another experiment ({before}); use a new --out")
-    out.mkdir(parents=True, exist_ok=True)
+    make_folder(out, ExperimentError, "the experiment")
     saved.write_text(json.dumps(protocol.as_dict(), indent=2) + "\n")
 
 

@@ -17,6 +17,7 @@ from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores
 
 from swarm.config import RobotModel, parse_config
+from swarm.files import make_folder
 from swarm.messages import MessageError
 from swarm.pioneer import sonar_poses
 from swarm.recording.logfile import LogIssue, LogReader
@@ -98,6 +99,7 @@ def export_log(
     out = Path(out)
     if out.exists():
         raise ExportError(f"{out} exists; choose a new path")
+    make_folder(out.parent, ExportError, "the bag")
     reader = LogReader.open(log_path)
     samples = list(reader.samples())
     result = ExportResult(out, issues=list(reader.issues))

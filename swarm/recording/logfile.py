@@ -23,6 +23,8 @@ from typing import Any, BinaryIO
 
 import msgpack
 
+from swarm.files import make_folder
+
 MAGIC = b"ZSWLOG\x00\x01"
 FORMAT_VERSION = 1
 _PREFIX = struct.Struct("<II")
@@ -150,8 +152,11 @@ class LogWriter:
         self.path = Path(path)
         if self.path.exists():
             raise LogError(f"{self.path} exists; the recorder never overwrites a log")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh: BinaryIO = self.path.open("wb")
+        make_folder(self.path.parent, LogError, "the log")
+        try:
+            self._fh: BinaryIO = self.path.open("wb")
+        except OSError as exc:
+            raise LogError(f"cannot write the log {self.path}: {exc.strerror or exc}") from None
         self._fh.write(MAGIC)
         self._last_flush = time.monotonic()
         self.frames = 0
