@@ -170,7 +170,21 @@ def _validate(cfg: SwarmConfig) -> None:
         (w.robot.max_v > 0 and w.robot.max_w > 0, "robot speed limits must be positive"),
         (w.robot.accel_v > 0 and w.robot.accel_w > 0, "robot acceleration limits must be > 0"),
         (w.robot.watchdog_s > 0, "robot.watchdog_s must be > 0"),
+        (
+            w.robot.length > 0 and w.robot.width > 0 and w.robot.mass > 0,
+            "robot.length, robot.width and robot.mass must be > 0",
+        ),
         (0 <= w.robot.sonar_min < w.robot.sonar_max, "robot.sonar_min < robot.sonar_max"),
+        (0 < w.robot.sonar_cone_deg < 180, "robot.sonar_cone_deg must be in (0, 180)"),
+        (w.robot.fiducial_range > 0, "robot.fiducial_range must be > 0"),
+        (0 < w.robot.fiducial_fov_deg <= 360, "robot.fiducial_fov_deg must be in (0, 360]"),
+        (w.spawn_margin >= 0, "world.spawn_margin must be >= 0"),
+        (
+            0 <= w.task_area.x <= w.width and 0 <= w.task_area.y <= w.height,
+            "world.task_area must be in the arena",
+        ),
+        (w.task_area.radius > 0, "world.task_area.radius must be > 0"),
+        (w.task_area.points_per_s >= 0, "world.task_area.points_per_s must be >= 0"),
         (len(w.robot.sonar_angles_deg) > 0, "robot.sonar_angles_deg must not be empty"),
         (
             0 <= w.resources.consumption_min <= w.resources.consumption_max,
@@ -205,6 +219,8 @@ def _validate(cfg: SwarmConfig) -> None:
             raise ConfigError(f"station resource {s.resource!r} is not one of {RESOURCE_TYPES}")
         if not (0 <= s.x <= w.width and 0 <= s.y <= w.height) or s.radius <= 0:
             raise ConfigError(f"station at ({s.x}, {s.y}) is outside the arena or has no radius")
+        if s.rate <= 0:
+            raise ConfigError(f"station at ({s.x}, {s.y}): its rate must be > 0 (level per s)")
     for kind in RESOURCE_TYPES:
         if kind not in kinds:
             raise ConfigError(f"the world has no station for resource {kind}")

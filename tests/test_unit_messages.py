@@ -703,6 +703,20 @@ def test_non_finite_raises(tmp_path, text, field):
         ),
         ('[[world.stations]]\nresource = "R"\nx = 0.0\ny = 0.0\n', "no station for resource B"),
         ("[world]\nspawn_points = [[9.0, 1.0]]\n", "spawn point"),
+        (
+            '[[world.stations]]\nresource = "R"\nx = 0.0\ny = 0.0\nrate = -0.1\n'
+            '[[world.stations]]\nresource = "B"\nx = 8.0\ny = 3.0\n',
+            "its rate must be > 0",
+        ),
+        ("[world.robot]\nlength = -0.44\n", "robot.length"),
+        ("[world.robot]\nmass = 0.0\n", "robot.mass"),
+        ("[world.robot]\nsonar_cone_deg = 0.0\n", "robot.sonar_cone_deg"),
+        ("[world.robot]\nfiducial_range = 0.0\n", "robot.fiducial_range"),
+        ("[world.robot]\nfiducial_fov_deg = 400.0\n", "robot.fiducial_fov_deg"),
+        ("[world]\nspawn_margin = -1.0\n", "world.spawn_margin"),
+        ("[world.task_area]\nradius = 0.0\n", "world.task_area.radius"),
+        ("[world.task_area]\nx = -1.0\n", "world.task_area must be in the arena"),
+        ("[world.task_area]\npoints_per_s = -1.0\n", "world.task_area.points_per_s"),
     ],
 )
 def test_bad_value_raises(tmp_path, text, field):
