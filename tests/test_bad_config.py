@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+from swarm.recording.logfile import LogWriter
+
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> Path:
@@ -19,6 +21,7 @@ def files(tmp_path_factory) -> Path:
     (d / "unknown.toml").write_text("[world]\nwidht = 3.0\n")
     (d / "manifest.toml").write_text("[hosts.a]\nprocesses = 'none'\n")
     (d / "exists.zlog").write_text("")
+    LogWriter(d / "empty.zlog", {}).close()  # a log of no samples
     return d
 
 
@@ -72,7 +75,7 @@ CASES = {
     ),
     "unwritable log (record)": (["record", "--out", "{d}/exists.zlog/x.zlog"], "cannot write"),
     "unwritable bag (export)": (
-        ["export", "{d}/exists.zlog", "--out", "{d}/exists.zlog/b"],
+        ["export", "{d}/empty.zlog", "--out", "{d}/exists.zlog/b"],
         "cannot write the bag",
     ),
     "unwritable credentials (certs)": (["certs", "{d}/exists.zlog/c"], "the credentials"),

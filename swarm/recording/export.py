@@ -99,8 +99,8 @@ def export_log(
     out = Path(out)
     if out.exists():
         raise ExportError(f"{out} exists; choose a new path")
-    make_folder(out.parent, ExportError, "the bag")
     reader = LogReader.open(log_path)
+    make_folder(out.parent, ExportError, "the bag")
     samples = list(reader.samples())
     result = ExportResult(out, issues=list(reader.issues))
     world_id = str(reader.header.get("world_id", "default"))
