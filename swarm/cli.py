@@ -626,10 +626,17 @@ def plot(
 ) -> None:
     """Redraw an experiment's figures from its trials.csv, without rerunning anything."""
     from swarm.experiment.figures import plot_experiment
+    from swarm.experiment.results import TidyError
 
     if not (folder / "trials.csv").is_file():
         fail(f"no trials.csv in {folder}")
-    for path in plot_experiment(folder):
+    try:
+        paths = plot_experiment(folder)
+    except TidyError as exc:
+        fail(str(exc))
+    if not paths:
+        fail(f"{folder / 'trials.csv'} has no trial's rows to plot")
+    for path in paths:
         typer.echo(str(path))
 
 

@@ -16,7 +16,9 @@ from pathlib import Path
 import pytest
 from scipy import stats
 
+from swarm.experiment.figures import plot_experiment
 from swarm.experiment.protocol import preset
+from swarm.experiment.results import TIDY_COLUMNS, TidyError, load_tidy
 from swarm.experiment.stats import compare, first_lasting_lead, mean_ci
 from tests.procs import descendants, gone, gone_within
 
@@ -52,6 +54,72 @@ def test_trials_with_one_value_are_compared_without_a_warning_on_the_terminal():
     with pytest.warns(RuntimeWarning, match="Precision loss"):
         t = stats.ttest_ind([60.0, 60.0], [58.0, 75.4], equal_var=False)
     assert (c.welch_t, c.welch_p) == pytest.approx((t.statistic, t.pvalue))
+
+
+def tidy_rows(modes: tuple[str, ...]) -> list[list[str]]:
+    """trials.csv rows: two trials of each mode, one robot, at 0, 10 and 20 s."""
+    rows = []
+    for mode in modes:
+        for k in range(2):
+            for t in (0, 10, 20):
+                rows.append(
+                    [f"{mode}-00{k}", mode, str(1000 + k), f"{t}.0", "r0", f"{t}.0"]
+                    + [f"{t * (k + 1) / 10}", f"{t * (k + 1) / 10}", "0", "0.4", "0.6"]
+                )
+    return rows
+
+
+def write_tidy(folder: Path, rows: list[list[str]], extra: str = "") -> Path:
+    path = folder / "trials.csv"
+    lines = [",".join(TIDY_COLUMNS)] + [",".join(r) for r in rows]
+    path.write_text("\n".join(lines) + "\n" + extra)
+    return path
+
+
+def test_malformed_rows_of_trials_csv_are_left_out_and_counted(tmp_path, caplog):
+    rows = tidy_rows(("rl",))
+    rows[1][5] = "nan"  # a NaN lifetime
+    rows[2][3] = "late"  # a word for a time
+    path = write_tidy(tmp_path, rows, extra="rl-000,rl,1000,30.0,r0\n")  # a cut line
+    with caplog.at_level("WARNING", logger="swarm.experiment"):
+        kept = load_tidy(path)
+    assert len(kept) == len(rows) - 2
+    assert "late" not in {r["time"] for r in kept}
+    assert "left out 3 malformed rows (the first, line 3: lifetime is 'nan')" in caplog.text
+    (tmp_path / "other.csv").write_text("trial,mode\nrl-000,rl\n")
+    with pytest.raises(TidyError, match="not a trials.csv: no column seed"):
+        load_tidy(tmp_path / "other.csv")
+
+
+def test_figures_of_an_experiment_without_hybrid_trials_warn_of_nothing(tmp_path):
+    write_tidy(tmp_path, tidy_rows(("random", "rl")))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's empty legend was one
+        paths = plot_experiment(tmp_path)
+    assert {p.name for p in paths} >= {"thresholds.png", "lifetime.png", "performance.png"}
+    assert all(p.stat().st_size > 0 for p in paths)
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("trial,mode\n", "is not a trials.csv"),
+        (",".join(TIDY_COLUMNS) + "\n", "has no trial's rows to plot"),
+    ],
+)
+def test_swarm_plot_of_a_trials_csv_with_nothing_to_plot_is_one_clear_line(
+    tmp_path, text, expected
+):
+    (tmp_path / "trials.csv").write_text(text)
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "plot", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()]
+    assert done.stderr.startswith("swarm: error:") and expected in done.stderr
 
 
 def test_first_lasting_lead():

@@ -56,6 +56,7 @@ def over_time(
 def thresholds(rows: list[dict[str, str]], out: Path) -> list[Path]:
     hybrid = [r for r in rows if r["mode"] == "hybrid"]
     fig, ax = plt.subplots(figsize=(10, 5))
+    drawn = False
     for res, color in (("R", "tab:red"), ("B", "tab:blue")):
         s = series(hybrid, f"threshold_{res}")
         if "hybrid" not in s.values:
@@ -63,11 +64,15 @@ def thresholds(rows: list[dict[str, str]], out: Path) -> list[Path]:
         mean, low, high = _band(s.values["hybrid"])
         ax.plot(s.times, mean, color=color, label=f"threshold {res}")
         ax.fill_between(s.times, low, high, color=color, alpha=0.2)
+        drawn = True
     ax.set_ylim(0, 1)
     ax.set_xlabel("simulated time (s)")
     ax.set_ylabel("threshold")
     ax.set_title("hybrid: thresholds over time, mean over trials and robots, 95% band")
-    ax.legend()
+    if drawn:
+        ax.legend()
+    else:  # an experiment without hybrid trials, or none completed yet
+        ax.text(0.5, 0.5, "no hybrid trial", transform=ax.transAxes, ha="center")
     return _save(fig, out, "thresholds")
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +13,8 @@ import numpy as np
 
 from swarm.experiment.protocol import Protocol
 from swarm.experiment.runner import completed, trial_dir
+
+log = logging.getLogger("swarm.experiment")
 
 TIDY_COLUMNS = (
     "trial",
@@ -68,9 +72,55 @@ class Series:
     values: dict[str, np.ndarray]  # mode -> (trials, times)
 
 
+# Numbers in every row; the others may be empty (a robot's thresholds before its agent's
+# first telemetry, say).
+_ALWAYS_NUMBERS = ("seed", "time", "lifetime", "performance", "total_task_points", "deaths")
+_NUMBERS_OR_EMPTY = ("threshold_R", "threshold_B")
+
+
+class TidyError(ValueError):
+    """A file that is not a trials.csv."""
+
+
 def load_tidy(path: Path) -> list[dict[str, str]]:
-    with path.open() as fh:
-        return list(csv.DictReader(fh))
+    """The rows of trials.csv. A malformed row (a cut line, a word or a NaN where a number
+    goes) is left out and counted in one warning, so that the figures and the report are
+    made from the rows that are whole; a file without the columns is a TidyError."""
+    rows, problems = [], []
+    with path.open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in TIDY_COLUMNS if c not in (reader.fieldnames or ())]
+        if missing:
+            raise TidyError(f"{path} is not a trials.csv: no column {', '.join(missing)}")
+        for row in reader:
+            problem = _row_problem(row)
+            if problem is None:
+                rows.append(row)
+            else:
+                problems.append(f"line {reader.line_num}: {problem}")
+    if problems:
+        log.warning(
+            "%s: left out %d malformed rows (the first, %s)", path, len(problems), problems[0]
+        )
+    return rows
+
+
+def _row_problem(row: dict) -> str | None:
+    if None in row:
+        return "more fields than columns"
+    if any(row[c] is None for c in TIDY_COLUMNS):
+        return "fewer fields than columns"
+    for column in (*_ALWAYS_NUMBERS, *_NUMBERS_OR_EMPTY):
+        text = row[column]
+        if text == "" and column in _NUMBERS_OR_EMPTY:
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            return f"{column} is {text!r}, not a number"
+        if not math.isfinite(value):
+            return f"{column} is {text!r}"
+    return None
 
 
 def series(rows: list[dict[str, str]], column: str) -> Series:
