@@ -69,6 +69,15 @@ def tidy_rows(modes: tuple[str, ...]) -> list[list[str]]:
     return rows
 
 
+def swarm_plot(folder: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "swarm", "plot", str(folder)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
 def write_tidy(folder: Path, rows: list[list[str]], extra: str = "") -> Path:
     path = folder / "trials.csv"
     lines = [",".join(TIDY_COLUMNS)] + [",".join(r) for r in rows]
@@ -111,12 +120,7 @@ def test_swarm_plot_of_a_trials_csv_with_nothing_to_plot_is_one_clear_line(
     tmp_path, text, expected
 ):
     (tmp_path / "trials.csv").write_text(text)
-    done = subprocess.run(
-        [sys.executable, "-m", "swarm", "plot", str(tmp_path)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    done = swarm_plot(tmp_path)
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().splitlines() == [done.stderr.strip()]
     assert done.stderr.startswith("swarm: error:") and expected in done.stderr
@@ -223,12 +227,7 @@ def test_an_interrupted_experiment_resumes_without_rerunning_anything(tmp_path):
     # swarm plot redraws the figures from the CSV alone.
     for fig in out.glob("*.png"):
         fig.unlink()
-    replot = subprocess.run(
-        [sys.executable, "-m", "swarm", "plot", str(out)],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    replot = swarm_plot(out)
     assert replot.returncode == 0, replot.stderr
     assert len(list(out.glob("*.png"))) == 4
 
