@@ -511,18 +511,24 @@ def export(
     from swarm.recording.export import ExportError, export_log
     from swarm.recording.logfile import LogError
 
+    # The bar starts with the export's first progress, once the log is open: a bar that
+    # goes leaves an empty line behind, which would come before an error's one line.
+    bar = Progress(disable=not progress, transient=True)
+    tasks: list[Any] = []
+
+    def show(done: int, total: int) -> None:
+        if not tasks:
+            bar.start()
+            tasks.append(bar.add_task("export", total=total))
+        bar.update(tasks[0], completed=done, total=total)
+
     try:
-        with Progress(disable=not progress, transient=True) as bar:
-            task = bar.add_task("export", total=None)
-            result = export_log(
-                file,
-                out,
-                fmt,
-                storage,
-                progress=lambda done, total: bar.update(task, completed=done, total=total),
-            )
+        result = export_log(file, out, fmt, storage, progress=show)
     except (LogError, ExportError) as exc:
         fail(str(exc))
+    finally:
+        if tasks:
+            bar.stop()
     for issue in result.issues:
         typer.echo(
             f"warning: {issue.what} at byte {issue.offset}: {issue.skipped_bytes} bytes skipped",
@@ -564,7 +570,7 @@ def replay(
         world_id_ok(world_id)
     options = ReplayOptions(
         log=file,
-        rate=parse_rtf(rate),
+        rate=parse_rtf(rate, "--rate"),
         world_id=world_id,
         endpoints=endpoints(listen, connect, zenoh_config),
         observers=tuple(observer or ()),

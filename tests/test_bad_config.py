@@ -79,6 +79,12 @@ CASES = {
         "cannot write the bag",
     ),
     "unwritable credentials (certs)": (["certs", "{d}/exists.zlog/c"], "the credentials"),
+    "bad replay rate": (["replay", "{d}/empty.zlog", "--rate", "0"], "--rate must be"),
+    "unknown bag format": (
+        ["export", "{d}/empty.zlog", "--out", "{d}/b", "--format", "rosbag3"],
+        "unknown format",
+    ),
+    "bad log (export)": (["export", "{d}/exists.zlog", "--out", "{d}/b"], "bad magic"),
 }
 
 
@@ -93,4 +99,5 @@ def test_bad_configuration_is_one_clear_line_and_exit_code_2(case, files, busy_p
     assert done.returncode == 2, (done.stdout, done.stderr)
     assert "Traceback" not in done.stderr and "Traceback" not in done.stdout
     assert len(lines) == 1 and lines[0].startswith("swarm: error:"), done.stderr
+    assert done.stdout == "", "nothing but the error, not even an empty line"
     assert expected in lines[0]
