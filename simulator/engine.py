@@ -142,8 +142,18 @@ class Engine:
         self._dense_owner = np.concatenate([self._wall_owner, np.repeat(np.arange(n), 4)])
         self.pos = np.zeros((n, 2))
         self.yaw = np.zeros(n)
+        self.crowded_spawns = 0  # placements that found no pose spawn_margin clear
         for i in range(n):
             self._place(i, self._free_spawn(exclude=i, placed=i))
+        if self.crowded_spawns:
+            log.warning(
+                "the arena is crowded: %d of %d robots start closer than spawn_margin "
+                "(%.2f m) to another; a larger world keeps them apart%s",
+                self.crowded_spawns,
+                n,
+                cfg.spawn_margin,
+                f" (--world paper-x{n}: the paper's density)" if cfg.name == "paper" else "",
+            )
         self._read_poses()
         # (tick, sense arrays, their lists or None): the current readings, made once
         self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
@@ -316,6 +326,7 @@ class Engine:
                 return x, y, yaw
             if gap > best_gap:
                 best, best_gap = (x, y, yaw), gap
+        self.crowded_spawns += 1
         if best is None:  # every try in a station or the task area, or the others all NaN
             log.warning("no free pose for robot %d: it restarts at the last pose tried", exclude)
             return x, y, yaw

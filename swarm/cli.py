@@ -30,7 +30,11 @@ app = typer.Typer(
 )
 
 WorldOpt = Annotated[
-    str, typer.Option("--world", help="Built-in world name (paper) or a TOML file.")
+    str,
+    typer.Option(
+        "--world",
+        help="Built-in world (paper; paper-xN: its arena scaled to N robots) or a TOML file.",
+    ),
 ]
 RobotsOpt = Annotated[
     int | None, typer.Option("--robots", min=0, help="Number of robots (default: the world's).")
@@ -256,7 +260,7 @@ def agent(
 
 @app.command()
 def run(
-    robots: RobotsOpt = 3,
+    robots: RobotsOpt = None,
     mode: Annotated[
         str, typer.Option(help="random, rl, or hybrid (with the knowledge exchange).")
     ] = "rl",

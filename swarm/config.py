@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
@@ -297,20 +298,28 @@ def builtin_worlds() -> list[str]:
     )
 
 
+_SCALED = re.compile(r"([a-z][a-z0-9_]*)-x([0-9]+)")
+
+
 def load_config(world: str | Path = "paper", robots: int | None = None) -> SwarmConfig:
-    """Load a built-in world by name (``paper``) or a TOML file by path.
+    """Load a built-in world by name (``paper``), a built-in world scaled for N robots
+    (``paper-xN``: see :func:`scaled`), or a TOML file by path.
 
     Raises:
         ConfigError: the file is missing, is not TOML, or a value is wrong.
     """
     text: str
     source = str(world)
+    scaled_for = _SCALED.fullmatch(source)
+    if scaled_for and scaled_for[1] in builtin_worlds() and not Path(source).is_file():
+        cfg = scaled(load_config(scaled_for[1]), int(scaled_for[2]))
+        return with_robots(cfg, robots) if robots is not None else cfg
     if source in builtin_worlds():
         text = (resources.files("swarm") / "worlds" / f"{source}.toml").read_text()
     else:
         path = Path(source)
         if not path.is_file():
-            known = ", ".join(builtin_worlds())
+            known = ", ".join([*builtin_worlds(), "paper-xN"])
             raise ConfigError(f"no world file {source!r} (built-in worlds: {known})")
         text = path.read_text()
     try:
@@ -321,6 +330,32 @@ def load_config(world: str | Path = "paper", robots: int | None = None) -> Swarm
     if robots is not None:
         cfg = with_robots(cfg, robots)
     return cfg
+
+
+def scaled(cfg: SwarmConfig, robots: int) -> SwarmConfig:
+    """The world with ``robots`` robots in its arena scaled so that the density of robots
+    stays its own: the arena, the stations' and the task area's places grow by
+    sqrt(robots / its robots); their sizes, the robots and everything else stay. A world
+    for as many robots as its own, or fewer, is the world itself with fewer robots."""
+    world = cfg.world
+    if robots < 1:
+        raise ConfigError(f"{world.name}-x{robots}: a scaled world needs at least one robot")
+    if world.robot_names:
+        raise ConfigError(f"{world.name} names its robots: it cannot be scaled")
+    s = math.sqrt(robots / world.robots) if robots > world.robots else 1.0
+    bigger = dataclasses.replace(
+        world,
+        name=f"{world.name}-x{robots}",
+        width=world.width * s,
+        height=world.height * s,
+        robots=robots,
+        stations=tuple(dataclasses.replace(st, x=st.x * s, y=st.y * s) for st in world.stations),
+        task_area=dataclasses.replace(
+            world.task_area, x=world.task_area.x * s, y=world.task_area.y * s
+        ),
+        spawn_points=tuple((x * s, y * s) for x, y in world.spawn_points),
+    )
+    return dataclasses.replace(cfg, world=bigger).validate()
 
 
 def with_robots(cfg: SwarmConfig, robots: int) -> SwarmConfig:

@@ -214,9 +214,8 @@ def test_a_world_file_with_named_robots(tmp_path):
         "[world.task_area]\nx = 0.0\ny = 2.0\n"
     )
     out = tmp_path / "small"
-    done = swarm_run(
-        out, "--world", str(world), "--robots", "2", "--duration", "40", "--mode", "random"
-    )
+    # No --robots: the world's own robots.
+    done = swarm_run(out, "--world", str(world), "--duration", "40", "--mode", "random")
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert [r["name"] for r in summary["robots"]] == ["alpha", "beta"]

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from unittest import mock
 
 import numpy as np
@@ -45,16 +44,15 @@ def _model(world, name: str):
 
 
 @pytest.fixture(scope="module")
-def engine_for(tmp_path_factory):
+def engine_for():
     """An Engine per (world, robots, model), built once: building is the slow part, and a
     scene only moves the robots."""
-    folder: Path = tmp_path_factory.mktemp("worlds")
     built: dict[tuple[str, int, str], Engine] = {}
 
     def get(world: str, n: int, model: str) -> Engine:
         key = (world, n, model)
         if key not in built:
-            source = "paper" if world == "paper" else scaled_world(max(n, 4), folder)
+            source = "paper" if world == "paper" else scaled_world(max(n, 4))
             w = load_config(source, robots=n).world
             # no spawn margin: the robots are placed by the scene anyway
             w = dataclasses.replace(w, robot=_model(w, model), spawn_margin=0.0)

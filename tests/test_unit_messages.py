@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import fields
 from typing import get_args, get_type_hints
@@ -855,3 +856,28 @@ def test_the_monitor_takes_the_telemetry_a_sample_carries_in_process(tmp_path):
     run._handle(Inbound("telemetry", key, sent.encode(), True, None))  # the bytes, decoded
     assert run.metrics.robots["r1"].final_telemetry == sent
     assert run.metrics.robots["r1"].final_telemetry is not sent
+
+
+def test_a_scaled_world_keeps_the_paper_density(tmp_path, monkeypatch):
+    paper = load_config("paper")
+    big = load_config("paper-x300")
+    assert big.world.name == "paper-x300" and big.world.names()[-1] == "r299"
+    area = lambda w: w.width * w.height  # noqa: E731
+    assert area(big.world) / 300 == pytest.approx(area(paper.world) / 3)
+    # The places grow with the arena; the sizes, the robot and the rest stay.
+    assert [(s.x / big.world.width, s.y / big.world.height) for s in big.world.stations] == [
+        (s.x / 8.0, s.y / 6.0) for s in paper.world.stations
+    ]
+    assert [s.radius for s in big.world.stations] == [s.radius for s in paper.world.stations]
+    assert big.world.task_area.radius == paper.world.task_area.radius
+    assert big.world.robot == paper.world.robot and big.learning == paper.learning
+    renamed = dataclasses.replace(paper.world, name="paper-x3")
+    assert load_config("paper-x3") == dataclasses.replace(paper, world=renamed)
+    assert load_config("paper-x300", robots=10).world.robots == 10  # --robots still rules
+    # A file of that name is a file, not the scaled world.
+    (tmp_path / "paper-x5").write_text('[world]\nname = "mine"\n')
+    monkeypatch.chdir(tmp_path)
+    assert load_config("paper-x5").world.name == "mine"
+    for bad in ("paper-x0", "mars-x10"):
+        with pytest.raises(ConfigError):
+            load_config(bad)

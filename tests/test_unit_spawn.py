@@ -85,3 +85,14 @@ def test_a_robot_at_a_nan_position_does_not_stop_a_restart() -> None:
     assert math.isfinite(x) and math.isfinite(y) and not free
     e.pos[1:] = np.nan
     assert all(math.isfinite(c) for c in e._free_spawn(exclude=0))
+
+
+def test_a_crowded_arena_is_said_once_at_the_start(caplog) -> None:
+    with caplog.at_level("WARNING", logger="simulator.engine"):
+        roomy = Engine(load_config("paper", robots=3).world, 1)
+    assert roomy.crowded_spawns == 0 and "crowded" not in caplog.text
+    with caplog.at_level("WARNING", logger="simulator.engine"):
+        packed = Engine(load_config("paper", robots=300).world, 1)
+    said = [r.getMessage() for r in caplog.records if "crowded" in r.getMessage()]
+    assert len(said) == 1 and packed.crowded_spawns > 100
+    assert said[0].startswith(f"the arena is crowded: {packed.crowded_spawns} of 300 robots")

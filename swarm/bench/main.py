@@ -61,23 +61,10 @@ class Figure:
 # ---- worlds ----------------------------------------------------------------------------
 
 
-def scaled_world(robots: int, folder: Path) -> str:
-    """The paper world (name), or for more robots its arena scaled to the same density."""
-    if robots <= PAPER_ROBOTS:
-        return "paper"
-    s = math.sqrt(robots / PAPER_ROBOTS)
-    path = folder / f"paper-x{robots}.toml"
-    path.write_text(
-        f"[world]\nname = 'paper-x{robots}'\nwidth = {8.0 * s}\nheight = {6.0 * s}\n"
-        f"robots = {robots}\n"
-        + "".join(
-            f"[[world.stations]]\nresource = '{r}'\nx = {x * s}\ny = {y * s}\nradius = 0.5\n"
-            "rate = 0.10\n"
-            for r, x, y in (("R", 0.0, 6.0), ("R", 0.0, 0.0), ("B", 8.0, 3.0))
-        )
-        + f"[world.task_area]\nx = 0.0\ny = {3.0 * s}\nradius = 0.75\npoints_per_s = 1.0\n"
-    )
-    return str(path)
+def scaled_world(robots: int) -> str:
+    """The paper world, or for more robots its arena scaled to the same density (the
+    built-in ``paper-xN``, :func:`swarm.config.scaled`)."""
+    return "paper" if robots <= PAPER_ROBOTS else f"paper-x{robots}"
 
 
 # ---- memory ----------------------------------------------------------------------------
@@ -264,34 +251,33 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
         key = f"null-{'hosted' if hosted else 'processes'}"
         name = f"null lockstep, 3 robots, {'hosted (batched)' if hosted else 'one process each'}"
         add(key, _repeat(Figure(name), r, lambda h=hosted: null_lockstep(3, h, plan.ticks)), "raw")
-    with tempfile.TemporaryDirectory() as tmp:
-        for robots in plan.run_robots:
-            world = scaled_world(robots, Path(tmp))
-            duration = max(10.0, round(plan.run_ticks * PAPER_ROBOTS / robots) * DT)
-            for layout in ("processes", "hosted", "hosts", "inproc"):
-                if layout == "processes" and robots > plan.process_max:
-                    continue
-                if layout == "hosts" and default_agents_per_process(robots) in (1, robots):
-                    continue  # swarm run lays them out as "processes", or as "hosted"
-                figure = Figure(f"run, {robots} robots, {_LAYOUT_NAMES.get(layout, layout)}")
-                for _ in range(r):
-                    period, peaks = lockstep_run(robots, layout, duration, world)
-                    figure.periods.append(period)
-                    for role, mib in peaks.items():
-                        figure.memory_mib[role.split(" [")[0]] = max(
-                            figure.memory_mib.get(role.split(" [")[0], 0.0), mib
-                        )
-                base = f"null-{'hosted' if layout == 'hosted' else 'processes'}"
-                add(f"run-{robots}-{layout}", figure, base if robots == 3 else None)
-        for robots in plan.engine_robots:
-            world = scaled_world(robots, Path(tmp))
-            ticks = max(20, 3000 // robots)
-            figure = _repeat(
-                Figure(f"engine alone, {robots} robots"),
-                r,
-                lambda n=robots, w=world, t=ticks: engine_alone(n, w, t),
-            )
-            add(f"engine-{robots}", figure)
+    for robots in plan.run_robots:
+        world = scaled_world(robots)
+        duration = max(10.0, round(plan.run_ticks * PAPER_ROBOTS / robots) * DT)
+        for layout in ("processes", "hosted", "hosts", "inproc"):
+            if layout == "processes" and robots > plan.process_max:
+                continue
+            if layout == "hosts" and default_agents_per_process(robots) in (1, robots):
+                continue  # swarm run lays them out as "processes", or as "hosted"
+            figure = Figure(f"run, {robots} robots, {_LAYOUT_NAMES.get(layout, layout)}")
+            for _ in range(r):
+                period, peaks = lockstep_run(robots, layout, duration, world)
+                figure.periods.append(period)
+                for role, mib in peaks.items():
+                    figure.memory_mib[role.split(" [")[0]] = max(
+                        figure.memory_mib.get(role.split(" [")[0], 0.0), mib
+                    )
+            base = f"null-{'hosted' if layout == 'hosted' else 'processes'}"
+            add(f"run-{robots}-{layout}", figure, base if robots == 3 else None)
+    for robots in plan.engine_robots:
+        world = scaled_world(robots)
+        ticks = max(20, 3000 // robots)
+        figure = _repeat(
+            Figure(f"engine alone, {robots} robots"),
+            r,
+            lambda n=robots, w=world, t=ticks: engine_alone(n, w, t),
+        )
+        add(f"engine-{robots}", figure)
     return figures
 
 
