@@ -596,7 +596,9 @@ def experiment(
     ] = None,
     duration: Annotated[float | None, typer.Option(help="Simulated s per trial.")] = None,
     modes: Annotated[list[str] | None, typer.Option(help="Modes to run (repeatable).")] = None,
-    robots: Annotated[int, typer.Option(min=1)] = 3,
+    robots: Annotated[
+        int | None, typer.Option(min=1, help="Robots per trial (default: the world's).")
+    ] = None,
     world: WorldOpt = "paper",
     seed: SeedOpt = 1,
     jobs: Annotated[
@@ -610,7 +612,7 @@ def experiment(
 ) -> None:
     """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
     setup_logging(log_level, "experiment")
-    get_config(world, robots)
+    robots = len(get_config(world, robots).world.names())
     if transport == "inproc":
         from swarm.experiment.forked import start_server
 
