@@ -142,17 +142,19 @@ class Engine:
         self._dense_owner = np.concatenate([self._wall_owner, np.repeat(np.arange(n), 4)])
         self.pos = np.zeros((n, 2))
         self.yaw = np.zeros(n)
-        self.crowded_spawns = 0  # placements that found no pose spawn_margin clear
+        self.crowded_spawns = 0  # placements (at the start, then restarts) with no free pose
         for i in range(n):
             self._place(i, self._free_spawn(exclude=i, placed=i))
         if self.crowded_spawns:
             log.warning(
-                "the arena is crowded: %d of %d robots start closer than spawn_margin "
-                "(%.2f m) to another; a larger world keeps them apart%s",
+                "the arena is crowded: %d of %d robots found no place %.2f m (spawn_margin) "
+                "clear of the others; a larger world keeps them apart%s",
                 self.crowded_spawns,
                 n,
                 cfg.spawn_margin,
-                f" (--world paper-x{n}: the paper's density)" if cfg.name == "paper" else "",
+                f" (--world paper-x{n}: the paper's density)"
+                if cfg.name == "paper" and n > 3
+                else "",
             )
         self._read_poses()
         # (tick, sense arrays, their lists or None): the current readings, made once

@@ -332,12 +332,6 @@ def run(
 
     if out is None:
         out = Path("runs") / f"{datetime.now():%Y%m%d-%H%M%S}-{mode}-s{seed}"
-    try:  # before any process starts (SwarmRun.run checks them again, for its other users)
-        make_folder(out, RunError, "the run's results")
-        if record_to is not None:
-            make_folder(record_to.parent, RunError, "the recording")
-    except RunError as exc:
-        fail(str(exc))
     options = RunOptions(
         robots=len(cfg.world.names()),
         mode=mode,
@@ -362,6 +356,14 @@ def run(
     )
     if record_to is not None and record_to.exists():
         fail(f"{record_to} exists; the recorder never overwrites a log")
+    # The folders last, once every option is known good, and before any process starts
+    # (SwarmRun.run checks them again, for its other users).
+    try:
+        make_folder(out, RunError, "the run's results")
+        if record_to is not None:
+            make_folder(record_to.parent, RunError, "the recording")
+    except RunError as exc:
+        fail(str(exc))
     swarm_run = SwarmRun(cfg, options)
     on_stop_signal(swarm_run.request_stop)
     try:
@@ -425,11 +427,13 @@ def print_summary(summary: dict, out: Path) -> None:
     console = Console()
     console.print(table)
     # Not folded at the terminal's width: scripts read this line.
-    console.print(f"results in {out}/ ({', '.join(written_files(out))})", soft_wrap=True)
+    line = f"results in {out}/ ({', '.join(written_files(out))})"
+    console.print(line, soft_wrap=True, markup=False, highlight=False)
 
 
 def written_files(out: Path) -> list[str]:
-    """What a run left in ``out``, for its last line: the tables first, then the rest."""
+    """What ``out`` holds after a run, for its last line: the tables first, then the rest
+    (a folder used again holds the files of the runs before too)."""
     first = ("summary.json", "metrics.csv", "exchanges.csv")
     names = sorted(p.name + ("/" if p.is_dir() else "") for p in out.iterdir())
     return [n for n in first if n in names] + [n for n in names if n not in first]
@@ -613,6 +617,8 @@ def experiment(
     """Run the paper's experiment (or a quick one): trials, tidy CSV, figures and a report."""
     setup_logging(log_level, "experiment")
     robots = len(get_config(world, robots).world.names())
+    if not robots:
+        fail("swarm experiment needs at least one robot (--robots, or the world file's)")
     if transport == "inproc":
         from swarm.experiment.forked import start_server
 

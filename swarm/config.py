@@ -298,12 +298,14 @@ def builtin_worlds() -> list[str]:
     )
 
 
-_SCALED = re.compile(r"([a-z][a-z0-9_]*)-x([0-9]+)")
+_SCALED = re.compile(r"([a-z][a-z0-9_]*)-x([1-9][0-9]*)")
 
 
 def load_config(world: str | Path = "paper", robots: int | None = None) -> SwarmConfig:
     """Load a built-in world by name (``paper``), a built-in world scaled for N robots
-    (``paper-xN``: see :func:`scaled`), or a TOML file by path.
+    (``paper-xN``: see :func:`scaled`), or a TOML file by path. A built-in world's name
+    is never a file's, but a file named like a scaled world (``paper-x5`` in the working
+    folder) is that file.
 
     Raises:
         ConfigError: the file is missing, is not TOML, or a value is wrong.
@@ -340,8 +342,8 @@ def scaled(cfg: SwarmConfig, robots: int) -> SwarmConfig:
     world = cfg.world
     if robots < 1:
         raise ConfigError(f"{world.name}-x{robots}: a scaled world needs at least one robot")
-    if world.robot_names:
-        raise ConfigError(f"{world.name} names its robots: it cannot be scaled")
+    if world.robot_names or world.robots < 1:
+        raise ConfigError(f"{world.name} names its robots, or has none: it cannot be scaled")
     s = math.sqrt(robots / world.robots) if robots > world.robots else 1.0
     bigger = dataclasses.replace(
         world,

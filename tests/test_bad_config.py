@@ -21,6 +21,7 @@ def files(tmp_path_factory) -> Path:
     (d / "unknown.toml").write_text("[world]\nwidht = 3.0\n")
     (d / "manifest.toml").write_text("[hosts.a]\nprocesses = 'none'\n")
     (d / "exists.zlog").write_text("")
+    (d / "norobots.toml").write_text("[world]\nrobots = 0\n")
     LogWriter(d / "empty.zlog", {}).close()  # a log of no samples
     return d
 
@@ -63,6 +64,10 @@ CASES = {
     "bad trial count": (["experiment", "paper", "--trials", "0"], "--trials"),
     "bad checkpoint period": (["agent", "--robot", "r0", "--checkpoint-every", "nan"], "positive"),
     "no robot to run": (["run", "--robots", "0"], "at least one robot"),
+    "no robot to experiment with": (
+        ["experiment", "quick", "--world", "{d}/norobots.toml", "--out", "{d}/e"],
+        "at least one robot",
+    ),
     # A folder that cannot be made (under a file): said before anything starts.
     "unwritable results (run)": (["run", "--out", "{d}/exists.zlog/out"], "the run's results"),
     "unwritable recording (run)": (
@@ -101,3 +106,15 @@ def test_bad_configuration_is_one_clear_line_and_exit_code_2(case, files, busy_p
     assert len(lines) == 1 and lines[0].startswith("swarm: error:"), done.stderr
     assert done.stdout == "", "nothing but the error, not even an empty line"
     assert expected in lines[0]
+
+
+def test_a_bad_option_leaves_no_results_folder_behind(tmp_path):
+    out = tmp_path / "out"
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", "run", "--rtf", "bogus", "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 2 and "--rtf" in done.stderr
+    assert not out.exists()

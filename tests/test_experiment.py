@@ -114,12 +114,14 @@ def test_figures_of_an_experiment_without_hybrid_trials_warn_of_nothing(tmp_path
     [
         ("trial,mode\n", "is not a trials.csv"),
         (",".join(TIDY_COLUMNS) + "\n", "has no trial's rows to plot"),
+        (b"\x89PNG\r\n\x1a\n\xff\xfe\x00", "is not a trials.csv"),  # not text at all
     ],
 )
 def test_swarm_plot_of_a_trials_csv_with_nothing_to_plot_is_one_clear_line(
     tmp_path, text, expected
 ):
-    (tmp_path / "trials.csv").write_text(text)
+    data = text if isinstance(text, bytes) else text.encode()
+    (tmp_path / "trials.csv").write_bytes(data)
     done = swarm_plot(tmp_path)
     assert done.returncode == 2, done.stderr
     assert done.stderr.strip().splitlines() == [done.stderr.strip()]
@@ -332,3 +334,16 @@ def test_a_trial_forked_from_the_warm_server_imports_nothing_more(tmp_path):
     assert "exit 0" in lines, done.stdout + done.stderr
     assert lines[-1] == "new modules: []"
     assert json.loads((tmp_path / "summary.json").read_text())["completed"]
+
+
+def test_an_experiment_takes_its_worlds_robots(tmp_path):
+    out = tmp_path / "x4"
+    args = ["experiment", "quick", "--world", "paper-x4", "--trials", "1", "--duration", "2"]
+    args += ["--modes", "rl", "--transport", "inproc", "--jobs", "1", "--out", str(out)]
+    done = subprocess.run(
+        [sys.executable, "-m", "swarm", *args], capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads((out / "protocol.json").read_text())["robots"] == 4
+    with (out / "trials.csv").open() as fh:
+        assert {r["robot"] for r in csv.DictReader(fh)} == {"r0", "r1", "r2", "r3"}

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from swarm.children import log_tail
+from swarm.cli import print_summary
 from swarm.cores import RELAY_ZENOH_RUNTIME, allowed_cores, pin, placement, relay_env
 from tests.procs import children as children_of
 from tests.procs import gone
@@ -79,6 +80,16 @@ def test_run_writes_summary_metrics_and_plots(two_runs):
     for png in ("levels.png", "paths.png", "performance.png"):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+
+
+def test_the_last_line_names_a_folder_with_brackets_as_it_is(tmp_path, capsys):
+    out = tmp_path / "[t1]"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    summary = {"mode": "rl", "seed": 1, "duration_s": 1.0, "wall_s": 1.0}
+    summary |= {"real_time_factor": 1.0, "robots": [], "totals": {"task_points": 0, "deaths": 0}}
+    print_summary(summary, out)
+    assert capsys.readouterr().out.rstrip().splitlines()[-1] == f"results in {out}/ (summary.json)"
 
 
 def test_same_seed_gives_the_same_numbers(two_runs):

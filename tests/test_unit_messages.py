@@ -874,10 +874,20 @@ def test_a_scaled_world_keeps_the_paper_density(tmp_path, monkeypatch):
     renamed = dataclasses.replace(paper.world, name="paper-x3")
     assert load_config("paper-x3") == dataclasses.replace(paper, world=renamed)
     assert load_config("paper-x300", robots=10).world.robots == 10  # --robots still rules
+    # The numbers the benchmark's world files held before these worlds were built in.
+    s = math.sqrt(30 / 3)
+    x30 = load_config("paper-x30").world
+    assert (x30.width, x30.height) == (8.0 * s, 6.0 * s)
+    assert [(st.resource, st.x, st.y) for st in x30.stations] == [
+        ("R", 0.0, 6.0 * s),
+        ("R", 0.0, 0.0),
+        ("B", 8.0 * s, 3.0 * s),
+    ]
+    assert (x30.task_area.x, x30.task_area.y) == (0.0, 3.0 * s)
     # A file of that name is a file, not the scaled world.
     (tmp_path / "paper-x5").write_text('[world]\nname = "mine"\n')
     monkeypatch.chdir(tmp_path)
     assert load_config("paper-x5").world.name == "mine"
-    for bad in ("paper-x0", "mars-x10"):
+    for bad in ("paper-x0", "paper-x05", "mars-x10"):
         with pytest.raises(ConfigError):
             load_config(bad)

@@ -87,20 +87,27 @@ def load_tidy(path: Path) -> list[dict[str, str]]:
     goes) is left out and counted in one warning, so that the figures and the report are
     made from the rows that are whole; a file without the columns is a TidyError."""
     rows, problems = [], []
-    with path.open(newline="") as fh:
-        reader = csv.DictReader(fh)
-        missing = [c for c in TIDY_COLUMNS if c not in (reader.fieldnames or ())]
-        if missing:
-            raise TidyError(f"{path} is not a trials.csv: no column {', '.join(missing)}")
-        for row in reader:
-            problem = _row_problem(row)
-            if problem is None:
-                rows.append(row)
-            else:
-                problems.append(f"line {reader.line_num}: {problem}")
+    try:
+        with path.open(newline="") as fh:
+            reader = csv.DictReader(fh)
+            missing = [c for c in TIDY_COLUMNS if c not in (reader.fieldnames or ())]
+            if missing:
+                raise TidyError(f"{path} is not a trials.csv: no column {', '.join(missing)}")
+            for row in reader:
+                problem = _row_problem(row)
+                if problem is None:
+                    rows.append(row)
+                else:
+                    problems.append(f"line {reader.line_num}: {problem}")
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise TidyError(f"{path} is not a trials.csv: {exc}") from None
     if problems:
         log.warning(
-            "%s: left out %d malformed rows (the first, %s)", path, len(problems), problems[0]
+            "%s: left out %d malformed row%s (the first, %s)",
+            path,
+            len(problems),
+            "" if len(problems) == 1 else "s",
+            problems[0],
         )
     return rows
 

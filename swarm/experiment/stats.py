@@ -49,7 +49,7 @@ def compare(name_a: str, a: Sequence[float], name_b: str, b: Sequence[float]) ->
     with warnings.catch_warnings():
         # Trials with the same value (every trial's robots living to the end, say) make
         # scipy warn of precision loss on the user's terminal; the test stands as it is.
-        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.filterwarnings("ignore", "Precision loss", RuntimeWarning)
         t = stats.ttest_ind(a, b, equal_var=False)
         u = stats.mannwhitneyu(a, b, alternative="two-sided")
     return Comparison(
