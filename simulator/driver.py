@@ -57,6 +57,7 @@ WAIT_LOG_PERIOD_S = 5.0
 # the frame went to nobody; a duplicate is harmless (the agent answers it again).
 RESEND_S = 1.0
 ROUTER_CHECK_S = 1.0
+LAG_LOG_PERIOD_S = 10.0  # wall s between two warnings of a real-time schedule reset
 
 
 # Batches of up to this many commands are applied one by one: for a few robots, numpy's
@@ -117,6 +118,8 @@ class SimDriver(StopOnSignal):
         self.keys = WorldKeys(options.world_id)
         self.inbox = Inbox()
         self.drops = DropCounter(log)
+        self.schedule_resets = 0  # real time: ticks that ended too late to catch up
+        self._reset_logged_at = -math.inf
         self.live_agents: set[str] = set()
         self.live_observers: set[str] = set()
         self.stop_requested = False
@@ -174,6 +177,13 @@ class SimDriver(StopOnSignal):
                 self.engine.tick,
                 self.drops.as_dict() or 0,
             )
+            if self.schedule_resets:
+                log.warning(
+                    "real time: %d ticks ended too late to catch up; the world ran slower "
+                    "than --rtf %g asked",
+                    self.schedule_resets,
+                    self.options.rtf,
+                )
             if self.channel_tag is not None:
                 taken = self.inbox.channel_items
                 log.info(
@@ -561,8 +571,21 @@ class SimDriver(StopOnSignal):
             self._step()
             lag = time.monotonic() - deadline
             if lag > 10 * period:
-                log.warning("real time lags by %.2f s; resetting the schedule", lag)
+                self._reset_schedule(lag)
                 deadline = time.monotonic()
+
+    def _reset_schedule(self, lag: float) -> None:
+        """Said at once, then at most every LAG_LOG_PERIOD_S with the count so far: a pace
+        the world cannot keep would otherwise say so at every tick."""
+        self.schedule_resets += 1
+        now = time.monotonic()
+        if now - self._reset_logged_at >= LAG_LOG_PERIOD_S:
+            self._reset_logged_at = now
+            log.warning(
+                "real time lags by %.1f ms; resetting the schedule (%d so far)",
+                lag * 1e3,
+                self.schedule_resets,
+            )
 
 
 def run_simulator(cfg: SwarmConfig, options: SimOptions) -> int:

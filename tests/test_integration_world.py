@@ -297,3 +297,18 @@ def test_driver_streams_and_clock_match_the_sense_frames(procs):
         for sub in subs:
             sub.undeclare()
         obs.close()
+
+
+def test_a_pace_the_world_cannot_keep_is_said_once_and_counted_at_the_end(procs):
+    # x1e6 of 0.1 s ticks is a tick every 0.1 us: every tick ends too late.
+    ep, wid = new_endpoint(), "too-fast"
+    args = ("--world-id", wid, "--listen", ep, "--robots", "1", "--rtf", "1e6")
+    procs.start("sim", "sim", *args, "--duration", "20", "--no-wait-for-agents")
+    assert procs.wait("sim") == 0
+    lines = procs.log("sim").splitlines()
+    said = [line for line in lines if "resetting the schedule" in line]
+    end = [line for line in lines if "ticks ended too late to catch up" in line]
+    assert len(said) == 1 and "(1 so far)" in said[0], said[:3]
+    assert len(end) == 1
+    resets = int(end[0].split("real time: ")[1].split()[0])
+    assert 100 <= resets <= 200  # most of the 200 ticks, each counted once
