@@ -93,9 +93,20 @@ def test_the_quick_bench_prints_every_figure_ratio_target_and_peak_memory():
     targets = lines[lines.index("targets (issue 8; 0.1 s ticks, paper world, this machine):") + 1 :]
     values = {}
     for line in targets[:8]:
-        m = re.match(r"^\s+(?P<name>\S.*?)\s+(?P<value>nan|[\d.]+)\s+target (?P<target>.+)$", line)
+        m = re.match(
+            r"^\s+(?P<name>\S.*?)\s+(?P<value>-|[\d.]+)\s+target (?P<op>[<>]=?) (?P<bound>[\d.]+)"
+            r"(?: \(Stage\))?\s+(?P<verdict>met|not met|not measured)$",
+            line,
+        )
         assert m is not None, line
-        values[m["name"]] = float(m["value"])
+        value = math.nan if m["value"] == "-" else float(m["value"])
+        values[m["name"]] = value
+        if math.isnan(value):
+            assert m["verdict"] == "not measured", line
+        else:  # the verdict is the printed figure's against the printed target
+            ops = {"<=": float.__le__, ">=": float.__ge__, "<": float.__lt__, ">": float.__gt__}
+            met = ops[m["op"]](value, float(m["bound"]))
+            assert m["verdict"] == ("met" if met else "not met"), line
     assert len(values) == 8, targets
     assert {name for name, value in values.items() if math.isnan(value)} == UNMEASURED
     hosted = int(rows["run, 3 robots, hosted (one host)"]["median"])

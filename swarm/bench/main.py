@@ -281,6 +281,18 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
     return figures
 
 
+def target_met(value: float, target: str) -> bool:
+    """Whether ``value`` meets a target written as ``"<= 1.3"`` or ``"> 1330 (Stage)"``."""
+    op, bound = target.split()[:2]
+    compare: dict[str, Callable[[float, float], bool]] = {
+        "<=": lambda a, b: a <= b,
+        ">=": lambda a, b: a >= b,
+        "<": lambda a, b: a < b,
+        ">": lambda a, b: a > b,
+    }
+    return compare[op](value, float(bound))
+
+
 def print_targets(figures: dict[str, Figure], say: Callable[[str], None] = print) -> None:
     def rtf(key: str) -> float:
         return DT / figures[key].median if key in figures else float("nan")
@@ -312,7 +324,12 @@ def print_targets(figures: dict[str, Figure], say: Callable[[str], None] = print
         ("engine: per robot-step at 1000 / at 30", per_robot(1000) / per_robot(30), "<= 2"),
     ]
     for name, value, target in rows:
-        say(f"  {name:52s} {value:9.2f}   target {target}")
+        if math.isnan(value):  # a figure this plan leaves out (--quick)
+            say(f"  {name:52s} {'-':>9s}   target {target:16s} not measured")
+        else:
+            # Judged as printed, so that the line reads true to the digit.
+            verdict = "met" if target_met(round(value, 2), target) else "not met"
+            say(f"  {name:52s} {value:9.2f}   target {target:16s} {verdict}")
     say("")
     say("peak resident memory (MiB) per process, largest of the repeats:")
     for figure in figures.values():
