@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 import os
 import statistics
 import subprocess
@@ -284,13 +285,8 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
 def target_met(value: float, target: str) -> bool:
     """Whether ``value`` meets a target written as ``"<= 1.3"`` or ``"> 1330 (Stage)"``."""
     op, bound = target.split()[:2]
-    compare: dict[str, Callable[[float, float], bool]] = {
-        "<=": lambda a, b: a <= b,
-        ">=": lambda a, b: a >= b,
-        "<": lambda a, b: a < b,
-        ">": lambda a, b: a > b,
-    }
-    return compare[op](value, float(bound))
+    compare = {"<=": operator.le, ">=": operator.ge, "<": operator.lt, ">": operator.gt}
+    return bool(compare[op](value, float(bound)))
 
 
 def print_targets(figures: dict[str, Figure], say: Callable[[str], None] = print) -> None:
