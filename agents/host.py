@@ -61,6 +61,10 @@ INCOMPLETE_TICK_S = 2.0
 # A host driven by the in-process scheduler looks at its inbox this often itself, for the
 # end of the world (or of its simulator).
 DRIVEN_CHECK_S = 0.1
+# A simulator that ends its world drops its liveliness token as it exits, and the token's
+# end can come before the world's "ended" sample: the loss is a warning only if the end
+# has not come this long after.
+SIM_GONE_GRACE_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -124,6 +128,7 @@ class AgentHost(StopOnSignal):
         self._batch_reader = BatchReader(options.robots)
         self.skipped_frames = 0
         self.sim_gone = False
+        self._sim_gone_since: float | None = None  # not yet said: the end may follow
         self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
         self.last_world_state: tuple[int, float] | None = None
         self.ended = False  # the world said it ended
@@ -307,6 +312,8 @@ class AgentHost(StopOnSignal):
         """Answer ticks until the world ends or a stop; return the end's (tick, time)."""
         while not (self.stop_requested or self.ended):
             timeout = None if self._waiting_since is None else INCOMPLETE_TICK_S
+            if self._sim_gone_since is not None:
+                timeout = min(timeout or SIM_GONE_GRACE_S, SIM_GONE_GRACE_S)
             first = self.inbox.get(timeout=timeout)
             self._take([first, *self.inbox.drain()] if first is not None else [])
             agents = self.due()
@@ -346,6 +353,8 @@ class AgentHost(StopOnSignal):
                 self._wake.set()
             elif item.tag == "sim":
                 self._on_sim_token(item.alive)
+        if self._sim_gone_since is not None:
+            self._say_if_sim_gone()
 
     def due(self) -> list[_Agent]:
         """The agents to answer now: all of them once every hosted robot's frame is in;
@@ -369,8 +378,8 @@ class AgentHost(StopOnSignal):
         """A simulator that vanishes without ending its world crashed: the agents stay,
         keep what they learnt, and carry on with the next simulator of this world."""
         if not alive:
-            log.warning("the simulator is gone; %s waits for it to come back", self.host_name)
             self.sim_gone = True
+            self._sim_gone_since = time.monotonic()
             for agent in self.agents.values():
                 agent.pending = None
         elif self.sim_gone:
@@ -378,6 +387,16 @@ class AgentHost(StopOnSignal):
             # back in time (afresh, or to its checkpoint), and _take_frame sees that.
             log.info("a simulator is back; %s carries on", self.host_name)
             self.sim_gone = False
+            self._sim_gone_since = None
+
+    def _say_if_sim_gone(self) -> None:
+        """Warn of a simulator gone without ending its world, once SIM_GONE_GRACE_S has
+        passed without the end."""
+        since = self._sim_gone_since
+        if self.ended or since is None or time.monotonic() - since < SIM_GONE_GRACE_S:
+            return
+        log.warning("the simulator is gone; %s waits for it to come back", self.host_name)
+        self._sim_gone_since = None
 
     def _take_frame(
         self, agent: _Agent | None, key: str, payload: bytes, layout: np.ndarray | None = None

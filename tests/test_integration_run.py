@@ -80,6 +80,13 @@ def test_run_writes_summary_metrics_and_plots(two_runs):
     for png in ("levels.png", "paths.png", "performance.png"):
         data = (out / png).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    # A run that goes as it should warns of nothing: not even the simulator's token,
+    # which its end drops just before the agents hear that the world ended.
+    logs = sorted((out / "logs").glob("*.log"))
+    assert [p.name for p in logs] == ["r0.log", "r1.log", "r2.log", "sim.log"]
+    for path in logs:
+        warned = [line for line in path.read_text().splitlines() if " WARNING " in line]
+        assert warned == [], (path.name, warned)
 
 
 def test_the_last_line_names_a_folder_with_brackets_as_it_is(tmp_path, capsys):
