@@ -149,6 +149,23 @@ def stop_children(
             child.wait(grace_s)
 
 
+def log_warnings(folder: Path) -> dict[str, list[str]]:
+    """The WARNING and ERROR lines of each ``*.log`` in ``folder``, by file name, each
+    without its time and role: what a run's parts said that its user should read."""
+    found: dict[str, list[str]] = {}
+    for path in sorted(folder.glob("*.log")):
+        try:
+            text = path.read_text(errors="replace")
+        except OSError:
+            continue
+        for line in text.splitlines():
+            for level in (" WARNING ", " ERROR "):
+                if level in line:
+                    found.setdefault(path.name, []).append(line.split(level, 1)[1])
+                    break
+    return found
+
+
 def log_tail(path: Path, lines: int = 15) -> str:
     try:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])

@@ -406,6 +406,8 @@ def print_summary(summary: dict, out: Path) -> None:
     from rich.console import Console
     from rich.table import Table
 
+    from swarm.children import log_warnings
+
     table = Table(
         title=f"{summary['mode']} run, seed {summary['seed']}: "
         f"{summary['duration_s']:.0f} s simulated in {summary['wall_s']:.1f} s "
@@ -426,6 +428,18 @@ def print_summary(summary: dict, out: Path) -> None:
     table.add_row("all", f"{totals['task_points']:.1f}", str(totals["deaths"]), "", "")
     console = Console()
     console.print(table)
+    warned = log_warnings(out / "logs")
+    if warned:
+        total = sum(len(lines) for lines in warned.values())
+        where = ", ".join(f"{name} {len(lines)}" for name, lines in warned.items())
+        name, lines = next(iter(warned.items()))
+        console.print(
+            f"the logs hold {total} warning{'s' if total > 1 else ''} ({where}); the first, "
+            f"in {name}: {lines[0]}",
+            soft_wrap=True,
+            markup=False,
+            highlight=False,
+        )
     # Not folded at the terminal's width: scripts read this line.
     line = f"results in {out}/ ({', '.join(written_files(out))})"
     console.print(line, soft_wrap=True, markup=False, highlight=False)

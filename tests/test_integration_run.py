@@ -87,6 +87,20 @@ def test_run_writes_summary_metrics_and_plots(two_runs):
     for path in logs:
         warned = [line for line in path.read_text().splitlines() if " WARNING " in line]
         assert warned == [], (path.name, warned)
+    assert "the logs hold" not in stdout
+
+
+def test_the_parts_warnings_are_summed_up_before_the_last_line(tmp_path):
+    # x1e6 real time: the simulator cannot keep the pace, and says so in its own log.
+    out = tmp_path / "fast"
+    done = swarm_run(out, "--robots", "1", "--rtf", "1e6", "--duration", "5", "--no-plots")
+    assert done.returncode == 0, done.stderr
+    said = done.stdout.rstrip().splitlines()[-2]
+    total = sum(" WARNING " in line for line in (out / "logs" / "sim.log").read_text().splitlines())
+    assert total >= 2  # the first reset, and the count at the end
+    assert said.startswith(f"the logs hold {total} warnings (sim.log {total}); the first, in ")
+    assert "; the first, in sim.log: swarm.sim: real time lags by " in said
+    assert said.endswith("ms; resetting the schedule (1 so far)")
 
 
 def test_the_last_line_names_a_folder_with_brackets_as_it_is(tmp_path, capsys):
