@@ -313,7 +313,7 @@ class AgentHost(StopOnSignal):
         while not (self.stop_requested or self.ended):
             timeout = None if self._waiting_since is None else INCOMPLETE_TICK_S
             if self._sim_gone_since is not None:
-                timeout = min(timeout or SIM_GONE_GRACE_S, SIM_GONE_GRACE_S)
+                timeout = SIM_GONE_GRACE_S if timeout is None else min(timeout, SIM_GONE_GRACE_S)
             first = self.inbox.get(timeout=timeout)
             self._take([first, *self.inbox.drain()] if first is not None else [])
             agents = self.due()
