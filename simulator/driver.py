@@ -130,6 +130,8 @@ class SimDriver(StopOnSignal):
         self._velocity_keys = {
             self.keys.robot(name).cmd_vel: (name, i) for i, name in enumerate(self.engine.names)
         }
+        # The rows a host's last batch answered for, and their names (_on_batch).
+        self._answered: tuple[list[int], tuple[str, ...]] = ([], ())
 
     def _make_engine(self) -> Engine:
         """A new world, or the one saved in the checkpoint (CheckpointError if it is bad:
@@ -336,6 +338,21 @@ class SimDriver(StopOnSignal):
         return ()
 
     def _on_batch(self, item: Inbound) -> tuple[str, ...]:
+        """A host's command batch applied; the robots it answered this tick for."""
+        read = self.engine.command_batch(item.payload)  # in one compiled pass
+        if read is None:
+            return self._on_decoded_batch(item)
+        tick, rows = read
+        if tick != self.engine.tick:
+            return ()
+        if rows != self._answered[0]:  # a host answers for the same robots every tick
+            names = self.engine.names
+            self._answered = (rows, tuple([names[i] for i in rows]))
+        return self._answered[1]
+
+    def _on_decoded_batch(self, item: Inbound) -> tuple[str, ...]:
+        """:meth:`_on_batch` the slow way: a batch the compiled pass does not read, which
+        may be invalid or name a robot not in this world."""
         try:
             batch = decode(CommandBatch, item.payload)
         except MessageError as exc:

@@ -19,7 +19,8 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
-from simulator import chipmunk, frames, kernels, step_kernels
+from simulator import chipmunk, command_batches, frames, kernels, step_kernels
+from simulator.command_batches import CommandBatchReader
 from simulator.resources import ResourceModel, ResourceStep
 from simulator.sensors import (
     box_segments,
@@ -71,6 +72,7 @@ def load_kernels() -> None:
     kernels.warm_up()
     step_kernels.warm_up()
     frames.warm_up()
+    command_batches.warm_up()
 
 
 def _wrap(angle: float) -> float:
@@ -162,6 +164,7 @@ class Engine:
         self._frame_layout = self._make_frame_layout()
         self._frame_buffer = frames.FrameBuffer(n)
         self._sensing = (RAYS_PER_CONE, self._make_sensing())
+        self._command_reader = CommandBatchReader(self.names)
         load_kernels()
 
     @property
@@ -180,6 +183,7 @@ class Engine:
         state.pop("_frame_layout")
         state.pop("_frame_buffer")
         state.pop("_sensing")
+        state.pop("_command_reader")
         state["_observation"] = None
         return state
 
@@ -193,6 +197,7 @@ class Engine:
         engine._frame_layout = engine._make_frame_layout()
         engine._frame_buffer = frames.FrameBuffer(len(engine.names))
         engine._sensing = (RAYS_PER_CONE, engine._make_sensing())
+        engine._command_reader = CommandBatchReader(engine.names)
         load_kernels()
         return engine
 
@@ -390,6 +395,22 @@ class Engine:
         self.target[indices, 0] = np.minimum(np.maximum(v, -m.max_v), m.max_v)
         self.target[indices, 1] = np.minimum(np.maximum(w, -m.max_w), m.max_w)
         self.last_command[indices] = self.time
+
+    def command_batch(self, payload: bytes) -> tuple[int, list[int]] | None:
+        """A host's encoded command batch applied in one compiled pass, as
+        :meth:`set_actuator` and :meth:`command` apply its entries in its order: (the tick
+        it answers, its robots' rows); None if the pass does not read it
+        (:mod:`simulator.command_batches`), and then nothing is applied."""
+        m = self.model
+        read = self._command_reader.apply(
+            payload, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
+        )
+        if read is None:
+            return None
+        tick, rows, set_actuators = read
+        if set_actuators:
+            self._observation = None
+        return tick, rows
 
     def set_actuator(self, index: int, on: bool) -> None:
         self.actuator[index] = bool(on)

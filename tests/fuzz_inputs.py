@@ -15,11 +15,14 @@ import sys
 import atheris
 
 # Not the compiled kernels, nor numba: numba compiles a kernel from its bytecode, which
-# must be Python's own, and none of them handles a received sample.
+# must be Python's own. The compiled readers of received samples (frames, batches) run
+# all the same, uninstrumented, under the handlers that call them.
 COMPILED = [
     "simulator.kernels",
     "simulator.step_kernels",
     "simulator.frames",
+    "simulator.command_batches",
+    "swarm.msgpack_kernels",
     "agents.frame_kernels",
     "agents.behavior_kernels",
     "swarm.jit",

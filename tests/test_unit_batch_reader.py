@@ -80,9 +80,10 @@ def test_the_simulators_batches_are_read_in_two_compiled_passes():
 def test_the_fast_paths_limits_are_decodes():
     from agents import frames
     from swarm import messages
+    from swarm import msgpack_kernels as mk
 
-    assert fk._BATCH_MAX_BIN == messages.MAX_BLOB
-    assert fk._MAX_ITEMS == frames._BATCH_CAPACITY == messages._MAX_ITEMS
+    assert mk.MAX_BIN == messages.MAX_BLOB
+    assert mk.MAX_ITEMS == frames._BATCH_CAPACITY == messages._MAX_ITEMS
 
 
 @pytest.mark.parametrize(
