@@ -38,7 +38,6 @@ from swarm.messages import (
     Clock,
     CommandBatch,
     MessageError,
-    SenseBatch,
     SimHealth,
     StatusBatch,
     TaskCommand,
@@ -130,6 +129,7 @@ class SimDriver(StopOnSignal):
         self._velocity_keys = {
             self.keys.robot(name).cmd_vel: (name, i) for i, name in enumerate(self.engine.names)
         }
+        self._tick_frames: list[bytes] | None = None  # this tick's, if split out
         # The rows a host's last batch answered for, and their names (_on_batch).
         self._answered: tuple[list[int], tuple[str, ...]] = ([], ())
 
@@ -423,18 +423,22 @@ class SimDriver(StopOnSignal):
         # In process, each frame goes with its layout, which the agent takes instead of
         # reading the bytes (swarm.carried); a tick beyond float64's integers, never.
         carry = bool(self.faces) and self.faces[0].sense.carries and e.tick < EXACT
-        frames, layouts = e.frames_and_layouts(carry)
+        frames: list[bytes] | None = None  # split out only for whoever takes them one by one
         if carry:
+            frames, layouts = e.frames_and_layouts(True)
             for face, frame, layout in zip(self.faces, frames, layouts):
                 if face.sense.matching:
                     face.sense.put_with(frame, layout)
         else:
-            for face, frame in zip(self.faces, frames):
-                if face.sense.matching:
-                    face.sense.put(frame)
-        self._tick_frames = (e.tick, e.time, frames)
+            e.frames_and_layouts(False, split=False)
+            if any(face.sense.matching for face in self.faces):
+                frames = e.last_frames()
+                for face, frame in zip(self.faces, frames):
+                    if face.sense.matching:
+                        face.sense.put(frame)
+        self._tick_frames = frames
         if self.batch_pub.matching:
-            self.batch_pub.put(self._batch_of_tick())
+            self.batch_pub.put(e.last_sense_batch())
         if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())
         status_due = e.tick % self.ticks_per_second == 0
@@ -460,19 +464,17 @@ class SimDriver(StopOnSignal):
                 streams["task_state"].put(e.task_state(i).encode())
 
     def _resend(self, robots: set[str]) -> None:
-        """This tick's frames again, to the robots still awaited."""
-        frames = self._tick_frames[2]
+        """This tick's frames again, to the robots still awaited (the engine's last
+        frames: it encodes none until the next tick)."""
+        frames = self._tick_frames
+        if frames is None:
+            frames = self._tick_frames = self.engine.last_frames()
         for name in robots:
             face = self.faces[self.engine.index[name]]
             if face.sense.refresh():
                 face.sense.put(frames[self.engine.index[name]])
         if self.batch_pub.refresh():
-            self.batch_pub.put(self._batch_of_tick())
-
-    def _batch_of_tick(self) -> bytes:
-        """This tick's frames as one sense batch, for hosts of several robots."""
-        tick, time, frames = self._tick_frames
-        return SenseBatch(tick, time, self.engine.names, tuple(frames)).encode()
+            self.batch_pub.put(self.engine.last_sense_batch())
 
     def _publish_status(self, final: bool = False) -> None:
         """Every robot's status, on its own key and in one batch, to whoever subscribes;

@@ -165,6 +165,7 @@ class Engine:
         self._frame_buffer = frames.FrameBuffer(n)
         self._sensing = (RAYS_PER_CONE, self._make_sensing())
         self._command_reader = CommandBatchReader(self.names)
+        self._batch_layout = frames.BatchLayout(self.names)
         load_kernels()
 
     @property
@@ -184,6 +185,7 @@ class Engine:
         state.pop("_frame_buffer")
         state.pop("_sensing")
         state.pop("_command_reader")
+        state.pop("_batch_layout")
         state["_observation"] = None
         return state
 
@@ -198,6 +200,7 @@ class Engine:
         engine._frame_buffer = frames.FrameBuffer(len(engine.names))
         engine._sensing = (RAYS_PER_CONE, engine._make_sensing())
         engine._command_reader = CommandBatchReader(engine.names)
+        engine._batch_layout = frames.BatchLayout(engine.names)
         load_kernels()
         return engine
 
@@ -702,9 +705,12 @@ class Engine:
         which is what :meth:`sense_arrays` reads, frame for frame."""
         return self.frames_and_layouts(False)[0]
 
-    def frames_and_layouts(self, layouts: bool) -> tuple[list[bytes], list[np.ndarray]]:
+    def frames_and_layouts(
+        self, layouts: bool, split: bool = True
+    ) -> tuple[list[bytes], list[np.ndarray]]:
         """:meth:`encoded_frames`, and with ``layouts`` each frame in the layout of
-        :mod:`swarm.frame_layout` as well (what an agent reads the bytes into)."""
+        :mod:`swarm.frame_layout` as well (what an agent reads the bytes into). Without
+        ``split``, none: :meth:`last_frames` and :meth:`last_sense_batch` give them."""
         counts = np.array(
             [(life.life_steps, life.work_steps, life.deaths) for life in self.lives],
             dtype=np.int64,
@@ -722,7 +728,17 @@ class Engine:
             (cfg.dt, cfg.task_area.points_per_s * cfg.dt),  # Life's lifetime and points
             self._frame_buffer,
             layouts,
+            split,
         )
+
+    def last_frames(self) -> list[bytes]:
+        """The frames that :meth:`frames_and_layouts` encoded last."""
+        return self._frame_buffer.frames()
+
+    def last_sense_batch(self) -> bytes:
+        """The frames that :meth:`frames_and_layouts` encoded last, in one encoded
+        :class:`~swarm.messages.SenseBatch` (written in one compiled pass)."""
+        return self._frame_buffer.batch(self._batch_layout)
 
     def status(self, i: int) -> RobotStatus:
         life = self.lives[i]

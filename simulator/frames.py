@@ -21,7 +21,7 @@ from simulator import kernels, step_kernels
 from swarm import frame_layout as fl
 from swarm.config import RESOURCE_TYPES
 from swarm.jit import compiled
-from swarm.messages import SCHEMA_VERSION, SenseFrame
+from swarm.messages import SCHEMA_VERSION, SenseBatch, SenseFrame
 
 _BIG_ENDIAN = sys.byteorder == "big"
 _FLOAT = 9  # bytes of a packed float64
@@ -409,18 +409,117 @@ def _sense_and_encode(
     )
 
 
+class BatchLayout:
+    """The constant parts of a world's sense batches, packed once by msgpack: the map's
+    header and keys, the robots' names and the closing schema version and kind."""
+
+    def __init__(self, robots: Sequence[str]) -> None:
+        keys = list(SenseBatch.__dataclass_fields__)
+        assert keys == ["tick", "time", "robots", "frames"], keys  # the order written
+        self.head = _packed_bytes(0x80 + len(keys) + 2, "tick")  # the map: fields, _v, _t
+        self.time_key = _packed_bytes(None, "time")
+        self.middle = _packed_bytes(None, "robots", list(robots), "frames")
+        self.tail = _packed_bytes(None, "_v", SCHEMA_VERSION, "_t", SenseBatch.KIND)
+
+
+def _packed_bytes(first: int | None, *values: object) -> np.ndarray:
+    """``values`` packed one after the other, after the byte ``first`` if given."""
+    lead = b"" if first is None else bytes([first])
+    packed = lead + b"".join(msgpack.packb(v, use_bin_type=True) for v in values)
+    return np.frombuffer(packed, dtype=np.uint8)
+
+
+@compiled
+def _put_bin_header(buf: np.ndarray, p: int, n: int) -> int:
+    """A bin's header in msgpack-python's shortest form."""
+    if n < 256:
+        buf[p] = 0xC4
+        return _put_uint(buf, p + 1, n, 1)
+    if n < 65536:
+        buf[p] = 0xC5
+        return _put_uint(buf, p + 1, n, 2)
+    buf[p] = 0xC6
+    return _put_uint(buf, p + 1, n, 4)
+
+
+@compiled
+def _write_batch(
+    frames: np.ndarray,
+    offsets: np.ndarray,
+    head: np.ndarray,
+    time_key: np.ndarray,
+    middle: np.ndarray,
+    tail: np.ndarray,
+    tick: int,
+    time: float,
+    big: bool,
+    out: np.ndarray,
+) -> int:
+    """The sense batch of the frames at ``offsets`` in ``frames``, written into ``out``:
+    its size, or minus the size it needs if ``out`` is too small."""
+    count = len(offsets) - 1
+    # 9 bytes for the tick, 9 for the time, 5 for the array's header, 5 per frame's
+    needed = len(head) + len(time_key) + len(middle) + len(tail) + 28 + 5 * count
+    needed += offsets[count] - offsets[0]
+    if needed > len(out):
+        return -needed
+    scratch = np.empty(1, dtype=np.float64)
+    p = _put_bytes(out, 0, head, 0, len(head))
+    p = _put_int(out, p, tick)
+    p = _put_bytes(out, p, time_key, 0, len(time_key))
+    p = _put_float(out, p, time, scratch, big)
+    p = _put_bytes(out, p, middle, 0, len(middle))
+    p = _put_array(out, p, count)
+    for k in range(count):
+        p = _put_bin_header(out, p, offsets[k + 1] - offsets[k])
+        p = _put_bytes(out, p, frames, offsets[k], offsets[k + 1])
+    return _put_bytes(out, p, tail, 0, len(tail))
+
+
 class FrameBuffer:
     """Where the encoder writes a tick's frames, kept from tick to tick: it grows to the
-    largest tick's frames (robots seeing more robots make longer frames)."""
+    largest tick's frames (robots seeing more robots make longer frames). ``size``,
+    ``tick`` and ``time``: the bytes of the frames written last and the tick they are
+    of, which :meth:`frames` and :meth:`batch` give."""
 
     def __init__(self, robots: int, size: int = 4096) -> None:
         self.buf = np.empty(size, dtype=np.uint8)
         self.offsets = np.empty(robots + 1, dtype=np.int64)
         self.layout_offsets = np.empty(robots + 1, dtype=np.int64)
         self.no_layouts = np.empty(0, dtype=np.int64)
+        self.size = -1  # nothing written yet
+        self.tick = 0
+        self.time = 0.0
+        self._batch = np.empty(size, dtype=np.uint8)
 
     def grow(self, size: int) -> None:
         self.buf = np.empty(max(size, 2 * len(self.buf)), dtype=np.uint8)
+
+    def frames(self) -> list[bytes]:
+        """Each robot's frame written last, as bytes."""
+        return _split(self.buf, self.offsets, self.size)
+
+    def batch(self, layout: BatchLayout) -> bytes:
+        """The frames written last in one sense batch: the bytes of ``SenseBatch(tick,
+        time, robots, tuple(self.frames())).encode()``, in one compiled pass."""
+        assert self.size >= 0, "no frames written yet"
+        size = -1
+        while size < 0:
+            size = _write_batch(
+                self.buf,
+                self.offsets,
+                layout.head,
+                layout.time_key,
+                layout.middle,
+                layout.tail,
+                self.tick,
+                self.time,
+                _BIG_ENDIAN,
+                self._batch,
+            )
+            if size < 0:
+                self._batch = np.empty(max(-size, 2 * len(self._batch)), dtype=np.uint8)
+        return self._batch[:size].tobytes()
 
 
 def sense_and_encode_frames(
@@ -435,6 +534,7 @@ def sense_and_encode_frames(
     scales: tuple[float, float],
     out: FrameBuffer,
     layouts: bool = False,
+    split: bool = True,
 ) -> tuple[list[bytes], list[np.ndarray]]:
     """Every robot's encoded frame, its sensors read in the same compiled call: the
     frames of :meth:`Engine.sense_arrays`' readings, with one call instead of four.
@@ -445,7 +545,10 @@ def sense_and_encode_frames(
 
     With ``layouts``, also each frame in the layout an agent reads it into
     (:mod:`swarm.frame_layout`), for in-process samples to carry; new arrays at every
-    call, as an agent keeps its last frame."""
+    call, as an agent keeps its last frame.
+
+    Without ``split``, the frames stay in ``out`` (:meth:`FrameBuffer.frames`,
+    :meth:`FrameBuffer.batch`) and none is returned."""
     size = -1
     while size < 0:
         size, flat = _sense_and_encode(
@@ -470,7 +573,10 @@ def sense_and_encode_frames(
         )
         if size < 0:  # read again into more room: the same, a pure function of the state
             out.grow(-size)
-    frames = _split(out.buf, out.offsets, size)
+    out.size, out.tick, out.time = size, tick, time
+    if not split:
+        return [], []
+    frames = out.frames()
     if not layouts:
         return frames, []
     bounds = out.layout_offsets.tolist()
@@ -512,4 +618,5 @@ def warm_up() -> None:
         sense_and_encode_frames(
             layout, sensing, 0, 0.0, pos, yaw, readings, counts, (0.1, 0.1), out, layouts
         )
+    out.batch(BatchLayout(["r0", "r1"]))
     _warm = True

@@ -388,6 +388,49 @@ def test_encoded_frames_are_the_sense_frames_encoded(robots):
 
 
 @pytest.mark.parametrize("robots", [1, 3, 20])
+def test_the_sense_batch_is_the_batch_of_the_frames_encoded(robots):
+    """A host's sense batch is written from the frames the encoder left in its buffer:
+    byte for byte the SenseBatch the messages would encode, tick after tick, whether or
+    not the frames were split out as well."""
+    from simulator.frames import FrameBuffer
+    from swarm.messages import SenseBatch
+
+    cfg = load_config("paper", robots=robots)
+    engine = Engine(cfg.world, 3)
+    engine._frame_buffer = FrameBuffer(robots, 64)  # too small: both ask for more
+    rng = np.random.default_rng(5)
+    for k in range(150):
+        step_in_every_state(engine, rng, k)
+        split = k % 2 == 0
+        got = engine.frames_and_layouts(False, split=split)[0]
+        frames = engine.last_frames()
+        assert got == (frames if split else [])
+        assert frames == [engine.sense(i).encode() for i in range(robots)]
+        expected = SenseBatch(engine.tick, engine.time, engine.names, tuple(frames)).encode()
+        assert engine.last_sense_batch() == expected
+
+
+@pytest.mark.parametrize("sizes", [[], [0], [255, 256], [65535, 65536, 3], [7] * 16])
+@pytest.mark.parametrize("tick", [0, 127, 128, 65536, 2**33])
+def test_a_sense_batch_of_frames_of_any_size_is_msgpacks_own(sizes, tick):
+    """Every header size: the bins of frames of 255, 256, 65535 and 65536 bytes, an array
+    of 16 frames, the tick in every integer form."""
+    from simulator.frames import BatchLayout, FrameBuffer
+    from swarm.messages import SenseBatch
+
+    frames = [bytes([k % 251]) * size for k, size in enumerate(sizes)]
+    out = FrameBuffer(len(frames), 16)
+    data = b"".join(frames)
+    out.buf = np.frombuffer(data or b"\0", dtype=np.uint8).copy()
+    out.offsets[:] = np.cumsum([0, *sizes])
+    out.size, out.tick, out.time = len(data), tick, tick * 0.1
+    names = tuple(f"r{k}" for k in range(len(frames)))
+    assert out.frames() == frames
+    expected = SenseBatch(tick, tick * 0.1, names, tuple(frames)).encode()
+    assert out.batch(BatchLayout(names)) == expected
+
+
+@pytest.mark.parametrize("robots", [1, 3, 20])
 def test_the_layouts_beside_the_frames_are_the_frames_as_an_agent_reads_them(robots):
     """In process a sample carries its frame's layout, which the agent takes instead of
     reading the bytes: bit for bit the layout of the decoded frame and of the agent's
