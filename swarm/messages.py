@@ -13,6 +13,7 @@ fields, wrong types, NaN or infinities, values out of range) into a
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, fields
 from typing import Any, ClassVar, TypeVar, get_args, get_origin, get_type_hints
 
@@ -80,6 +81,19 @@ def _map(value: Any, path: str) -> dict[str, Any]:
 
 
 _MAX_ITEMS = 4096
+
+# A packer of each thread's own, kept: msgpack.packb makes one at every call, a third of
+# a small message's encoding. A packer is not for two threads at once (its buffer).
+_packers = threading.local()
+
+
+def _packer() -> msgpack.Packer:
+    """This thread's packer (one that an error left half-written resets itself)."""
+    try:
+        return _packers.packer
+    except AttributeError:
+        _packers.packer = msgpack.Packer(use_bin_type=True)
+        return _packers.packer
 
 
 def _check_array(value: Any, path: str) -> None:
@@ -440,7 +454,7 @@ class Message:
             out = self._to_map()
             out["_v"] = SCHEMA_VERSION
             out["_t"] = self.KIND
-        return msgpack.packb(out, use_bin_type=True)
+        return _packer().pack(out)
 
 
 def _generate_fields(cls: Any, hints: dict[str, Any]) -> Any:

@@ -161,6 +161,19 @@ def test_round_trip(kind):
     assert back.encode() == data
 
 
+def test_the_kept_packer_packs_as_msgpack_packs_and_an_error_does_not_stay_in_it():
+    from swarm.messages import _packer
+
+    for message in SAMPLES.values():
+        if message.POSITIONAL:
+            out = {"_v": SCHEMA_VERSION, "_t": message.KIND, "f": message._to_fields()}
+        else:
+            out = {**message._to_map(), "_v": SCHEMA_VERSION, "_t": message.KIND}
+        assert message.encode() == msgpack.packb(out, use_bin_type=True)
+        with pytest.raises(TypeError):
+            _packer().pack({"half": [1, 2, object()]})
+
+
 @pytest.mark.parametrize("kind", sorted(SAMPLES))
 def test_decode_any_dispatches_on_kind(kind):
     msg = SAMPLES[kind]
