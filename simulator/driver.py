@@ -59,8 +59,9 @@ ROUTER_CHECK_S = 1.0
 LAG_LOG_PERIOD_S = 10.0  # wall s between two warnings of a real-time schedule reset
 
 
-# Batches of up to this many commands are applied one by one: for a few robots, numpy's
-# array calls cost more than the commands (4.4 against 2.7 us for three).
+# On the slow path (a command batch that simulator.command_batches does not read), batches
+# of up to this many commands are applied one by one: for a few robots, numpy's array
+# calls cost more than the commands (4.4 against 2.7 us for three).
 SMALL_BATCH = 8
 
 
