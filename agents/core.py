@@ -6,10 +6,15 @@ Like a Gymnasium policy it can run alone (tests, notebooks): feed it
 views of the frames' bytes (:meth:`AgentCore.on_view`, :mod:`agents.frames`), which cost
 a fraction of decoded messages; the knowledge exchange (hybrid mode) plugs in through
 :class:`ThresholdExchange`.
+
+What every tick reads and writes is kept in one float64 array, the agent's hot state
+(:mod:`agents.tick_kernel`), which one compiled call updates; a batched host keeps its
+agents' hot states as the rows of one table and answers them all in one call.
 """
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass
 from typing import Protocol
@@ -21,7 +26,27 @@ from agents.behaviors import Sonars, steer_gains
 from agents.frames import FrameView, read_frame, view_of
 from agents.knowledge import ExpertState
 from agents.learning import ACTIONS, MODES, QLearner, RewardCounter, state_index
+from agents.tick_kernel import (
+    ACTION,
+    ACTION_START,
+    ACTION_STATE,
+    ACTUATOR,
+    BELOW,
+    DEATHS,
+    FINISHED,
+    HOT_SIZE,
+    LAST_TICK,
+    NO_ACTION,
+    REFUELLED,
+    THRESHOLDS,
+    TURNAROUND,
+    UNDECIDED,
+    UNKNOWN,
+    WORKED,
+    agent_tick,
+)
 from swarm.config import RESOURCE_TYPES, BehaviorConfig, SwarmConfig
+from swarm.frame_layout import EXACT
 from swarm.messages import (
     Fiducial,
     Fiducials,
@@ -113,6 +138,9 @@ def load_kernels() -> None:
     two = np.array([1.0, 0.0])
     for action in range(len(ACTIONS)):
         behave(view.data, action, two, two, gains)
+    hot = np.zeros(HOT_SIZE)
+    hot[ACTION] = WORK
+    agent_tick(view.data, hot, two, two, gains, 1.0, 1.0)
     _kernels_loaded = True
 
 
@@ -138,7 +166,11 @@ class AgentCore:
         sonars: Sonars,
         exchange: ThresholdExchange | None = None,
         ticks_per_second: int = 10,
+        hot: np.ndarray | None = None,
     ) -> None:
+        """``hot``: where to keep the hot state (agents.tick_kernel's layout), a row of a
+        host's table that agents.tick_kernel.hosted_tick reads for all its agents at once;
+        by default an array of the agent's own."""
         if mode not in MODES:
             raise ValueError(f"unknown mode {mode!r}: one of {', '.join(MODES)}")
         load_kernels()
@@ -153,28 +185,106 @@ class AgentCore:
         self._full = cfg.learning.full_level
         self._timeout = cfg.learning.action_timeout_s - 1e-9
         self.ticks_per_second = ticks_per_second
+        # The state that every tick reads and writes, in agent_tick's layout.
+        if hot is None:
+            hot = np.zeros(HOT_SIZE)
+        if hot.shape != (HOT_SIZE,) or hot.dtype != np.float64:
+            raise ValueError(f"an agent's hot state is {HOT_SIZE} float64, not {hot.shape}")
+        hot[:] = 0.0
+        self.hot = hot
         self.thresholds = initial_thresholds(cfg, seed, robot)
         self.learner = QLearner(cfg.learning, agent_rng(seed, robot, "actions"))
         self.expert = ExpertState(cfg.exchange.beta)
-        self.action: int | None = None
-        self.action_state = 0
-        self.action_start = 0.0
-        self.counter = RewardCounter()
+        self._action: int | None = None
+        self.action = None
         self.deaths = 0
-        self.actuator: bool | None = False  # None: unknown, say it at the next frame
+        self.actuator = False
         self.last_reward = 0.0
         self.exchanges = 0  # fusions that changed this agent's thresholds
-        self.last_frame: FrameView | None = None
-        # Per resource: it has been below its threshold since its last completed refuel.
-        self.needs_turnaround = [False, False]
+        self.last_frame = None
+
+    # ---- the hot state -------------------------------------------------------------------
+
+    @property
+    def thresholds(self) -> list[float]:
+        """The resources' thresholds (a new list: assign one to change them)."""
+        return self.hot[THRESHOLDS : THRESHOLDS + 2].tolist()
+
+    @thresholds.setter
+    def thresholds(self, values: list[float]) -> None:
+        if len(values) != 2:
+            raise ValueError(f"an agent has two thresholds, not {len(values)}")
+        self.hot[THRESHOLDS : THRESHOLDS + 2] = values
+
+    @property
+    def action(self) -> int | None:
+        """The running action's code, None before the first decision."""
+        return self._action
+
+    @action.setter
+    def action(self, action: int | None) -> None:
+        self._action = action
+        self.hot[ACTION] = NO_ACTION if action is None else action
+
+    @property
+    def action_state(self) -> int:
+        """The state the running action started in."""
+        return int(self.hot[ACTION_STATE])
+
+    @property
+    def action_start(self) -> float:
+        """The simulated time the running action started at."""
+        return float(self.hot[ACTION_START])
+
+    @property
+    def counter(self) -> RewardCounter:
+        """The counts behind the running action's reward (a copy)."""
+        hot = self.hot
+        return RewardCounter(int(hot[WORKED]), int(hot[BELOW]), bool(hot[REFUELLED]))
+
+    @property
+    def actuator(self) -> bool | None:
+        """The task actuator as last commanded; None: unknown, say it at the next frame."""
+        on = self.hot[ACTUATOR]
+        return None if on == UNKNOWN else on != 0.0
+
+    @actuator.setter
+    def actuator(self, on: bool | None) -> None:
+        self.hot[ACTUATOR] = UNKNOWN if on is None else float(on)
+
+    @property
+    def deaths(self) -> int:
+        """The robot's deaths as of the last frame."""
+        return self._deaths
+
+    @deaths.setter
+    def deaths(self, deaths: int) -> None:
+        self._deaths = deaths
+        self.hot[DEATHS] = deaths if abs(deaths) < EXACT else math.nan
+
+    @property
+    def last_frame(self) -> FrameView | None:
+        """The last frame answered, None before the first (and after a new world)."""
+        return self._last_frame
+
+    @last_frame.setter
+    def last_frame(self, frame: FrameView | None) -> None:
+        self._last_frame = frame
+        tick = math.nan if frame is None or abs(frame.tick) >= EXACT else frame.tick
+        self.hot[LAST_TICK] = tick
+
+    def _forget_turnarounds(self) -> None:
+        """Per resource: it has been below its threshold since its last completed refuel;
+        a death or a new world forgets it."""
+        self.hot[TURNAROUND : TURNAROUND + 2] = 0.0
 
     def new_world(self) -> None:
         """The simulator came back, resumed from its checkpoint or afresh: keep everything
         learnt, forget the world (the running action, the tick, the actuator's state)."""
         self.last_frame = None
         self.action = None
-        self.counter = RewardCounter()
-        self.needs_turnaround = [False, False]
+        self.hot[WORKED : REFUELLED + 1] = 0.0
+        self._forget_turnarounds()
         self.actuator = None
         self.exchange.on_new_world(self)
 
@@ -184,39 +294,6 @@ class AgentCore:
         if self.mode == "random":
             return self.learner.rng.randrange(len(ACTIONS))
         return self.learner.choose(state)
-
-    def _finished(self, frame: FrameView, state: int) -> bool:
-        """The action has finished: the state changed, its refuel reached full_level, or it
-        timed out (METHOD.md's reading of "the action has finished")."""
-        if state != self.action_state:
-            return True
-        if frame.time - self.action_start >= self._timeout:
-            return True
-        action = self.action
-        if action is not None and action != WORK:  # a refuel: of resource ``action``
-            return frame.levels[action] >= self._full
-        return False
-
-    def _track_step(self, frame: FrameView) -> None:
-        """Count this step for the reward of the running action.
-
-        A refuel counts as completed (c_t) when it "turned a resource around": the level had
-        fallen below its threshold and a refill brought it back to full_level. Topping up a
-        level that never ran low earns nothing, or an agent could farm c_t by stepping on
-        and off a station.
-        """
-        below = False
-        full = self._full
-        turnaround = self.needs_turnaround
-        for k in (0, 1):
-            x = frame.levels[k]
-            if x < self.thresholds[k]:
-                below = True
-                turnaround[k] = True
-            elif x >= full and turnaround[k] and frame.refilling[k]:
-                turnaround[k] = False
-                self.counter.refuel_completed = True
-        self.counter.add_step(frame.working, below)
 
     def on_sense(self, frame: SenseFrame) -> AgentOutput:
         """Answer a decoded frame (tests, notebooks): as :meth:`on_view` answers its view."""
@@ -228,33 +305,53 @@ class AgentCore:
         died = frame.deaths > self.deaths
         if died:
             self.deaths = frame.deaths
-            self.needs_turnaround = [False, False]
+            self._forget_turnarounds()
             self.expert.value = 0.0  # a newcomer again: e counts since the last restart
             self.exchange.on_death(self, frame)
         if self.exchanging:
             self.exchange.on_frame(self, frame)
-        state = state_index(frame.levels, self.thresholds, self._full)
-        decision = False
-        if self.action is None:
-            self.action = self._choose(state)
-            self._start(frame, state)
-            decision = True
-        else:
-            self._track_step(frame)
-            if died or self._finished(frame, state):
+        # The state, the step counted for the running action's reward, whether the action
+        # has finished (METHOD.md's reading of "the action has finished"), and if it goes
+        # on its commands: agent_tick.
+        status, state, v, w, actuator = agent_tick(
+            frame.data,
+            self.hot,
+            self._sonar_cos,
+            self._sonar_sin,
+            self._gains,
+            self._full,
+            self._timeout,
+        )
+        return self.conclude(frame, status, state, v, w, actuator, died)
+
+    def conclude(
+        self,
+        frame: FrameView,
+        status: int,
+        state: int,
+        v: float,
+        w: float,
+        actuator: bool,
+        died: bool = False,
+    ) -> AgentOutput:
+        """The rest of a tick after agent_tick's answer: the decision if one is due,
+        the bookkeeping, the commands and the telemetry (:meth:`on_view`; a host that ran
+        agent_tick for all its agents at once calls this for those that decide)."""
+        decision = status in (UNDECIDED, FINISHED) or died
+        if decision:
+            if status != UNDECIDED:
                 reward = self.counter.reward(self.cfg.learning)
                 if self.mode != "random":
-                    self.learner.update(self.action_state, self.action, reward, state)
+                    self.learner.update(self.action_state, self._action, reward, state)
                 self.last_reward = reward
-                self.action = self._choose(state)
-                self._start(frame, state)
-                decision = True
+            self.action = self._choose(state)
+            self._start(frame, state)
+            v, w, actuator = self._behave(frame)
         self.last_frame = frame
         tick = frame.tick
         second = tick % self.ticks_per_second == 0
         if second:
             self.expert.update(frame.lifetime, frame.points)
-        v, w, actuator = self._behave(frame)
         task = None
         if actuator != self.actuator:
             self.actuator = actuator
@@ -263,9 +360,10 @@ class AgentCore:
         return AgentOutput(VelocityCommand(tick, v, w), task, telemetry)
 
     def _start(self, frame: FrameView, state: int) -> None:
-        self.action_state = state
-        self.action_start = frame.time
-        self.counter = RewardCounter()
+        hot = self.hot
+        hot[ACTION_STATE] = state
+        hot[ACTION_START] = frame.time
+        hot[WORKED : REFUELLED + 1] = 0.0
 
     # ---- behaviour -----------------------------------------------------------------------
 

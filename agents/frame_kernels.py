@@ -352,10 +352,15 @@ def read_matched_frames(
     rows: int,
     out: np.ndarray,
     schema_version: int,
-) -> None:
+) -> int:
     """Read the frames of :func:`match_wanted`'s rows into ``out`` as
-    :func:`read_sense_frame` reads one; each one's status in its row's fourth column."""
+    :func:`read_sense_frame` reads one; each one's status in its row's fourth column.
+    Returns how many were read (READ)."""
+    read = 0
     for r in range(rows):
         k, at, size = matches[r, 4], matches[r, 1], matches[r, 2]
         start, end = frames[k, 0], frames[k, 1]
         matches[r, 3] = read_sense_frame(buf[start:end], out[at : at + size], schema_version)
+        if matches[r, 3] == READ:
+            read += 1
+    return read

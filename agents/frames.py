@@ -127,37 +127,76 @@ class BatchReader:
         MessageError if the batch itself is not a valid one."""
         if type(payload) is not bytes:
             payload = bytes(payload)
-        names, frames = self._names, self._frames
-        status, _, _, count = fk.index_sense_batch(payload, names, frames, SCHEMA_VERSION)
-        if status != fk.READ:
+        read = self._read_compiled(payload)
+        if read is None:
             batch = decode(SenseBatch, payload)
             return [
                 (name, _read_or_error(frame))
                 for name, frame in zip(batch.robots, batch.frames)
                 if name in self._wanted
             ]
-        matches = self._matches
-        rows, floats = fk.match_wanted(
-            payload, names, count, self._names_bytes, self._names_at, frames, matches
-        )
+        out, rows, every = read
+        matches, frames = self._matches, self._frames
         robots = self.robots
-        if rows > len(robots):
+        if out is None:
             # A robot twice: one frame at a time, as read_frame bounds its array, not
             # eight bytes for every byte of a batch that lists a robot thousands of times.
             return [
                 (robots[j], _read_or_error(payload[frames[k, 0] : frames[k, 1]]))
                 for j, _, _, _, k in matches[:rows].tolist()
             ]
-        out = np.empty(floats)  # new at every batch: the views outlive the tick
-        fk.read_matched_frames(payload, frames, matches, rows, out, SCHEMA_VERSION)
-        read: list[tuple[str, FrameView | MessageError]] = []
+        if every:
+            return self.views(out, matches[:rows])
+        views: list[tuple[str, FrameView | MessageError]] = []
         for j, at, size, frame_status, k in matches[:rows].tolist():
             if frame_status == fk.READ:
-                read.append((robots[j], FrameView(out[at : at + size])))
+                views.append((robots[j], FrameView(out[at : at + size])))
             else:
                 start, end = frames[k]
-                read.append((robots[j], _read_or_error(payload[start:end])))
-        return read
+                views.append((robots[j], _read_or_error(payload[start:end])))
+        return views
+
+    def read_all(self, payload: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+        """The compiled pass's frames when it read every frame of the batch that is one of
+        the host's robots, each once: (``out``, the rows of ``matches``: each robot's index
+        in ``robots``, its frame's start in ``out``, its size, ...); :meth:`views` makes
+        them views. None when the batch must go through :meth:`read` (another encoder's
+        form, an invalid batch or frame, a robot twice); reading it again costs that
+        rare batch only its index. The rows are the reader's: read them before the next
+        batch."""
+        if type(payload) is not bytes:
+            payload = bytes(payload)
+        read = self._read_compiled(payload)
+        if read is None or read[0] is None or not read[2]:
+            return None
+        return read[0], self._matches[: read[1]]  # valid until the next batch is read
+
+    def views(
+        self, out: np.ndarray, matches: np.ndarray
+    ) -> list[tuple[str, FrameView | MessageError]]:
+        """The views of frames that the compiled pass read (:meth:`read_all`)."""
+        robots = self.robots
+        return [
+            (robots[j], FrameView(out[at : at + size])) for j, at, size, _, _ in matches.tolist()
+        ]
+
+    def _read_compiled(self, payload: bytes) -> tuple[np.ndarray | None, int, bool] | None:
+        """Index the batch and read the host's frames in compiled passes: (``out``, the
+        matched rows, whether every one was read); ``out`` None for a robot listed twice
+        (nothing read); None when the batch is not in a form that the passes read."""
+        names, frames = self._names, self._frames
+        status, _, _, count = fk.index_sense_batch(payload, names, frames, SCHEMA_VERSION)
+        if status != fk.READ:
+            return None
+        matches = self._matches
+        rows, floats = fk.match_wanted(
+            payload, names, count, self._names_bytes, self._names_at, frames, matches
+        )
+        if rows > len(self.robots):
+            return None, rows, False
+        out = np.empty(floats)  # new at every batch: the views outlive the tick
+        read = fk.read_matched_frames(payload, frames, matches, rows, out, SCHEMA_VERSION)
+        return out, rows, read == rows
 
 
 def _read_or_error(payload: bytes) -> FrameView | MessageError:

@@ -12,6 +12,11 @@ A tick is handled in two phases for all hosted agents: each answers its frame an
 its state, then each asks its peers if it is time. So hosted agents find each other's
 state of the tick, as agents in separate processes do.
 
+A host of a sense batch answers a plain tick (every frame there, after the last, no
+death, not a whole second) for all its agents in one compiled call instead
+(:func:`agents.tick_kernel.hosted_tick`, :meth:`AgentHost._answer_batch_tick`), unless
+its agents exchange knowledge or keep checkpoints; the samples it sends are the same.
+
 The host exits cleanly when the world ends (the world state says so) or on SIGINT or
 SIGTERM. A simulator that vanishes without ending its world has crashed: the agents keep
 what they learnt, wait, and rejoin the next simulator of the world (resumed from its
@@ -36,6 +41,7 @@ from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
 from agents.frames import BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
+from agents.tick_kernel import HOT_SIZE, hosted_tick
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
@@ -126,6 +132,14 @@ class AgentHost(StopOnSignal):
         self.agents: dict[str, _Agent] = {}
         self._by_sense_key: dict[str, _Agent] = {}  # each frame's agent in one lookup
         self._batch_reader = BatchReader(options.robots)
+        # The agents' hot states, a row each in options.robots' order (AgentCore.hot), and
+        # what a batched tick needs besides (_prepare_batched_ticks).
+        self._table = np.zeros((len(options.robots), HOT_SIZE))
+        self._batched = False  # each sense batch answered in one compiled call if it can
+        self._batch_tick: tuple[np.ndarray, np.ndarray] | None = None  # read, not answered
+        self._unsettled: np.ndarray | None = None  # the frames of _frames_at: see _settle
+        self._any_pending = False  # some agent holds a frame (AgentHost._Agent.pending)
+        self.batched_ticks = 0  # answered by _answer_batch_tick
         self.skipped_frames = 0
         self.sim_gone = False
         self._sim_gone_since: float | None = None  # not yet said: the end may follow
@@ -143,6 +157,7 @@ class AgentHost(StopOnSignal):
 
     @property
     def cores(self) -> dict[str, AgentCore]:
+        self._settle()
         return {n: a.core for n, a in self.agents.items() if a.core is not None}
 
     # ---- the process ---------------------------------------------------------------------
@@ -186,6 +201,7 @@ class AgentHost(StopOnSignal):
                 self._start_agent(bus, self.agents[name], geometry, declared)
             if scheduler is not None:
                 scheduler.attach(self)  # before the simulator can see a frame answered
+        self._prepare_batched_ticks()
         log.info(
             "%s for %s %s live (mode %s, seed %d%s)",
             "agent" if len(self.agents) == 1 else f"{len(self.agents)} agents",
@@ -196,6 +212,9 @@ class AgentHost(StopOnSignal):
             ", batched" if self.batch else "",
         )
         end = self._loop() if scheduler is None else self._driven(scheduler)
+        self._settle()
+        if self._batched:
+            log.info("%s: %d ticks answered in one call", self.host_name, self.batched_ticks)
         if self.skipped_frames or self.drops.total:
             log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
         if self.inbox.has_channel:
@@ -245,6 +264,7 @@ class AgentHost(StopOnSignal):
             Sonars.from_geometry(geometry),
             exchange=exchange,
             ticks_per_second=round(1 / self.cfg.world.dt),
+            hot=self._table[self.options.robots.index(rk.name)],
         )
         if self.options.checkpoint_dir is not None:
             agent.checkpoint = checkpoint.checkpoint_path(
@@ -316,6 +336,8 @@ class AgentHost(StopOnSignal):
                 timeout = SIM_GONE_GRACE_S if timeout is None else min(timeout, SIM_GONE_GRACE_S)
             first = self.inbox.get(timeout=timeout)
             self._take([first, *self.inbox.drain()] if first is not None else [])
+            if self._batch_tick is not None and not (self.stop_requested or self.ended):
+                self._answer_batch_tick()
             agents = self.due()
             if agents:
                 self.finish_tick(self.share_tick(agents))
@@ -335,8 +357,11 @@ class AgentHost(StopOnSignal):
         return self.last_world_state if self.ended else None
 
     def take_queued(self) -> None:
-        """Take what the inbox holds now, without waiting."""
+        """Take what the inbox holds now, without waiting; a sense batch that can be
+        answered in one call is answered (its agents do not exchange: no peer waits)."""
         self._take(self.inbox.drain())
+        if self._batch_tick is not None and not (self.stop_requested or self.ended):
+            self._answer_batch_tick()
 
     def _take(self, items: list[Inbound]) -> None:
         for item in items:
@@ -380,8 +405,10 @@ class AgentHost(StopOnSignal):
         if not alive:
             self.sim_gone = True
             self._sim_gone_since = time.monotonic()
+            self._batch_tick = None
             for agent in self.agents.values():
                 agent.pending = None
+            self._any_pending = False
         elif self.sim_gone:
             # The same simulator after a network cut, or a new one: a new one's frames go
             # back in time (afresh, or to its checkpoint), and _take_frame sees that.
@@ -419,6 +446,7 @@ class AgentHost(StopOnSignal):
 
     def _take_view(self, agent: _Agent, key: str, frame: FrameView) -> None:
         assert agent.core is not None
+        self._settle()
         if frame.sonar_count != len(agent.core.sonars.cos):
             self.drops.drop("invalid", key, "sonar count differs from the geometry")
             return
@@ -433,8 +461,17 @@ class AgentHost(StopOnSignal):
         if last is not None and frame.tick <= last.tick:
             agent.core.new_world()  # a restarted simulator, seen before its token
         agent.pending = frame
+        self._any_pending = True
 
     def _take_batch(self, item: Inbound) -> None:
+        if self._batch_tick is not None:
+            self._take_views(self._batch_tick)  # an older batch, not answered: as alone
+            self._batch_tick = None
+        elif self._batched and not self._any_pending:
+            read = self._batch_reader.read_all(item.payload)
+            if read is not None:
+                self._batch_tick = read  # answered in one call if it can (_loop)
+                return
         try:
             frames = self._batch_reader.read(item.payload)
         except MessageError as exc:
@@ -448,6 +485,119 @@ class AgentHost(StopOnSignal):
                 self.drops.drop("invalid", agent.sense_key, str(frame))
             else:
                 self._take_view(agent, agent.sense_key, frame)
+
+    # ---- batched ticks ------------------------------------------------------------------
+
+    def _prepare_batched_ticks(self) -> None:
+        """Answer each sense batch with one compiled call for all agents (hosted_tick)
+        where nothing but the agents' own state is at stake: not with the knowledge
+        exchange, whose hooks run per agent, nor with checkpoints, whose times each agent
+        keeps."""
+        cores = [self.agents[name].core for name in self.options.robots]
+        if not self.batch or any(c is None or c.exchanging for c in cores):
+            return
+        if self.options.checkpoint_dir is not None:
+            return
+        known = [c for c in cores if c is not None]
+        width = max(len(c.sonars.cos) for c in known)
+        self._sonar_cos = np.zeros((len(known), width))
+        self._sonar_sin = np.zeros((len(known), width))
+        self._sonar_counts = np.array([len(c.sonars.cos) for c in known], dtype=np.int64)
+        for i, core in enumerate(known):
+            self._sonar_cos[i, : len(core.sonars.cos)] = core.sonars.cos
+            self._sonar_sin[i, : len(core.sonars.sin)] = core.sonars.sin
+        first = known[0]
+        if any(c._gains.tolist() != first._gains.tolist() for c in known):
+            return  # one configuration for all: never otherwise, but said plainly
+        self._gains = first._gains
+        self._answer = np.zeros((len(known), 4))
+        self._tasks = np.zeros(len(known), dtype=np.int64)
+        self._frames_at = np.zeros((len(known), 2), dtype=np.int64)  # start, size in out
+        self._deciders = np.zeros(len(known), dtype=np.int64)
+        self._names = tuple(self.options.robots)
+        self._batched = True
+        none = np.zeros((0, 5), dtype=np.int64)  # compiled or loaded now, not at a tick
+        self._hosted_tick(np.zeros(1), none)
+
+    def _hosted_tick(self, out: np.ndarray, matches: np.ndarray) -> tuple[float, int]:
+        first = self.agents[self.options.robots[0]].core
+        assert first is not None
+        return hosted_tick(
+            out,
+            matches,
+            self._table,
+            self._sonar_cos,
+            self._sonar_sin,
+            self._sonar_counts,
+            self._gains,
+            first._full,
+            first._timeout,
+            first.ticks_per_second,
+            self._answer,
+            self._tasks,
+            self._frames_at,
+            self._deciders,
+        )
+
+    def _answer_batch_tick(self) -> None:
+        """Answer the sense batch read last in one compiled call (hosted_tick); when it
+        is not a plain tick, each agent takes its frame as alone (due, share_tick)."""
+        assert self._batch_tick is not None and self.cmd_batch is not None
+        out, matches = self._batch_tick
+        self._batch_tick = None
+        answer, tasks = self._answer, self._tasks
+        tick, deciding = self._hosted_tick(out, matches)
+        if tick < 0:
+            self._take_views((out, matches))
+            return
+        self.batched_ticks += 1
+        self._unsettled = out
+        self._waiting_since = None
+        reports = []
+        frames_at = self._frames_at
+        for i in self._deciders[:deciding].tolist():  # a decision: Python
+            agent = self.agents[self.options.robots[i]]
+            assert agent.core is not None
+            start, size = frames_at[i].tolist()
+            frame = FrameView(out[start : start + size])
+            status, state = int(answer[i, 0]), int(answer[i, 1])
+            decided = agent.core.conclude(frame, status, state, 0.0, 0.0, False)
+            answer[i, 2], answer[i, 3] = decided.velocity.v, decided.velocity.w
+            tasks[i] = -1 if decided.task is None else int(decided.task.on)
+            if decided.telemetry is not None:
+                reports.append((agent, decided.telemetry))
+        batch = CommandBatch(
+            int(tick),
+            self._names,
+            tuple(answer[:, 2].tolist()),
+            tuple(answer[:, 3].tolist()),
+            tuple(tasks.tolist()),
+        )
+        payload = batch.encode()
+        self.cmd_batch.put(payload)
+        self.last_batch = (batch.tick, payload)
+        for agent, telemetry in reports:
+            telemetry.dropped = self.drops.total
+            agent.telemetry.put_carried(telemetry, telemetry.encode)
+
+    def _take_views(self, read: tuple[np.ndarray, np.ndarray]) -> None:
+        """Each agent takes its frame of a batch read by BatchReader.read_all as alone."""
+        for name, frame in self._batch_reader.views(*read):
+            agent = self.agents[name]
+            if agent.core is not None and isinstance(frame, FrameView):
+                self._take_view(agent, agent.sense_key, frame)
+
+    def _settle(self) -> None:
+        """A batched tick leaves each agent's last frame unset: it is only read apart from
+        ticks (a frame taken as alone, the end, ``cores``), and made then."""
+        out = self._unsettled
+        if out is None:
+            return
+        self._unsettled = None
+        for name, (start, size) in zip(self.options.robots, self._frames_at.tolist()):
+            core = self.agents[name].core
+            assert core is not None  # batched ticks are only for hosts of joined agents
+            core.last_frame = FrameView(out[start : start + size])
 
     def _answer_again(self, agent: _Agent, tick: int) -> None:
         """The same commands again for a frame answered already: the simulator sends a
@@ -485,8 +635,10 @@ class AgentHost(StopOnSignal):
             assert agent.core is not None
             if agent.core.exchanging:
                 agent.core.exchange.ask(agent.core, frame)
-        for agent, _, out in answers:
+        for agent, _, _ in answers:
             agent.pending = None
+        self._any_pending = any(agent.pending is not None for agent in self.agents.values())
+        for agent, _, out in answers:
             if agent.cmd_vel is not None and agent.cmd_task is not None:
                 task = out.task.encode() if out.task is not None else b""
                 velocity = velocity_bytes(out.velocity)

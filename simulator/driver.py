@@ -422,8 +422,10 @@ class SimDriver(StopOnSignal):
         the simulator publishes while the agents answer (on another core)."""
         e = self.engine
         # In process, each frame goes with its layout, which the agent takes instead of
-        # reading the bytes (swarm.carried); a tick beyond float64's integers, never.
+        # reading the bytes (swarm.carried); a tick beyond float64's integers, never; and
+        # not when every agent takes the sense batch instead.
         carry = bool(self.faces) and self.faces[0].sense.carries and e.tick < EXACT
+        carry = carry and any(face.sense.matching for face in self.faces)
         frames: list[bytes] | None = None  # split out only for whoever takes them one by one
         if carry:
             frames, layouts = e.frames_and_layouts(True)

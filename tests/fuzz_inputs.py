@@ -25,6 +25,7 @@ COMPILED = [
     "swarm.msgpack_kernels",
     "agents.frame_kernels",
     "agents.behavior_kernels",
+    "agents.tick_kernel",
     "swarm.jit",
     "numba",
     "llvmlite",
@@ -63,6 +64,33 @@ for name in HOST.options.robots:
     geometry = SIM.engine.sonar_geometry()
     agent.core = AgentCore(CFG, "hybrid", 1, name, Sonars.from_geometry(geometry), exchange)
 QUERY = HOST.agents["r0"].core.exchange._on_query_for(KEYS.exchange_all)
+# A host of rl agents answers plain ticks of a sense batch in one compiled call.
+RL_HOST = AgentHost(CFG, AgentOptions(("r0", "r1"), "rl", 1, "fuzz"))
+for i, name in enumerate(RL_HOST.options.robots):
+    agent = RL_HOST.agents[name] = _Agent(BUS, KEYS.robot(name), True)
+    sonars = Sonars.from_geometry(SIM.engine.sonar_geometry())
+    agent.core = AgentCore(CFG, "rl", 1, name, sonars, hot=RL_HOST._table[i])
+RL_HOST.cmd_batch = BUS.publisher(KEYS.cmd_batch("fuzz-rl"))
+RL_HOST._prepare_batched_ticks()
+assert RL_HOST._batched
+
+
+BATCHED_SAID = "a tick was answered in one call"
+SAID: list[bool] = []
+
+
+def batched_tick(data: bytes) -> None:
+    RL_HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True))
+    if RL_HOST._batch_tick is not None:
+        RL_HOST._answer_batch_tick()
+    agents = RL_HOST.due()  # a tick that was not plain: each agent answers alone
+    if agents:
+        RL_HOST.finish_tick(RL_HOST.share_tick(agents))
+    if RL_HOST.batched_ticks == 1 and not SAID:
+        print(BATCHED_SAID, file=sys.stderr)  # tests/test_fuzz.py looks for it
+        SAID.append(True)
+
+
 TARGETS = (
     lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r0").cmd_vel, data, True)),
     lambda data: SIM._handle(Inbound("cmd", KEYS.robot("r1").cmd_task, data, True)),
@@ -70,21 +98,26 @@ TARGETS = (
     lambda data: HOST._take_frame(HOST.agents["r0"], KEYS.robot("r0").sense, data),
     lambda data: HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True)),
     QUERY,
+    batched_tick,
 )
 KINDS = tuple(MESSAGE_TYPES.values())
+assert len(TARGETS) + len(KINDS) <= 32  # tests/test_fuzz.py's corpus holds 32 choices
 
 
 def one_input(data: bytes) -> None:
     fdp = atheris.FuzzedDataProvider(data)
-    choice = fdp.ConsumeIntInRange(0, len(TARGETS) + len(KINDS) - 1)
+    choice = fdp.ConsumeIntInRange(0, len(TARGETS) + len(KINDS) - 1)  # the last byte
     payload = fdp.ConsumeBytes(fdp.remaining_bytes())
     if choice < len(TARGETS):
         TARGETS[choice](payload)
     else:
         with contextlib.suppress(MessageError):
             decode(KINDS[choice - len(TARGETS)], payload)
-    for agent in HOST.agents.values():
-        agent.pending = None  # keep the state small between inputs
+    for host in (HOST, RL_HOST):
+        for agent in host.agents.values():
+            agent.pending = None  # keep the state small between inputs
+        host._any_pending = False
+        host._batch_tick = None
 
 
 if __name__ == "__main__":

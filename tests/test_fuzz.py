@@ -208,13 +208,27 @@ def test_coverage_guided_fuzzing_of_every_input_handler_finds_no_crash(tmp_path)
     import sys
     from pathlib import Path
 
+    from simulator.engine import Engine
+    from swarm.config import load_config
     from tests.test_unit_messages import SAMPLES
 
     corpus = tmp_path / "corpus"
     corpus.mkdir()
-    for i, message in enumerate(SAMPLES.values()):
-        for choice in range(0, 256, 17):  # the fuzz target reads its choice from the bytes
-            (corpus / f"{i}-{choice}").write_bytes(bytes([choice]) + message.encode())
+    # The fuzz target reads its choice (a handler, or a kind to decode) from the input's
+    # last byte (atheris takes integers from the end), the payload from the rest: every
+    # choice of each sample, and of a world's sense batches, which a batched host can
+    # answer in one call.
+    choices = range(32)  # more than tests/fuzz_inputs.py has handlers and kinds
+    engine = Engine(load_config("paper").world, 1)
+    batches = []
+    for _ in range(4):
+        engine.frames_and_layouts(False, split=False)
+        batches.append(engine.last_sense_batch())
+        engine.step()
+    payloads = [message.encode() for message in SAMPLES.values()] + batches
+    for i, payload in enumerate(payloads):
+        for choice in choices:
+            (corpus / f"{i}-{choice}").write_bytes(payload + bytes([choice]))
     script = Path(__file__).with_name("fuzz_inputs.py")
     done = subprocess.run(
         [sys.executable, str(script), "-runs=15000", "-max_len=8192", str(corpus)],
@@ -224,3 +238,4 @@ def test_coverage_guided_fuzzing_of_every_input_handler_finds_no_crash(tmp_path)
     )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "Done 15000 runs" in done.stderr
+    assert "a tick was answered in one call" in done.stderr  # the batched host's path

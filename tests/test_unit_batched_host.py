@@ -1,0 +1,114 @@
+"""agents.host's batched ticks: a host that answers a sense batch in one compiled call
+(agents.tick_kernel.hosted_tick) sends, sample for sample, what a host whose agents each
+answer their frame alone sends, through decisions, whole seconds, a death, a frame sent
+again and a simulator that starts over."""
+
+from __future__ import annotations
+
+import pytest
+
+from agents.host import AgentHost, AgentOptions, _Agent
+from simulator.engine import Engine
+from swarm.config import load_config
+from swarm.frame_layout import frame_width
+from swarm.inbox import Inbound, Inbox
+from swarm.inproc import InprocNetwork
+from swarm.keys import WorldKeys
+from swarm.messages import CommandBatch, decode
+
+CFG = load_config("paper")
+KEYS = WorldKeys("batched")
+ROBOTS = ("r0", "r1", "r2")
+
+
+class Host:
+    """An AgentHost wired by hand to an in-process bus, and what it sends."""
+
+    def __init__(self, engine: Engine, batched: bool, mode: str = "rl") -> None:
+        self.host = AgentHost(CFG, AgentOptions(ROBOTS, mode, 1, KEYS.world))
+        bus = InprocNetwork(verify=False).open("host")
+        self.sent = Inbox()
+        bus.subscribe(KEYS.everything, self.sent, "sent")  # the commands, the telemetry
+        host = self.host
+        for name in ROBOTS:
+            agent = host.agents[name] = _Agent(bus, KEYS.robot(name), True)
+            host._start_agent(bus, agent, engine.sonar_geometry(), [])
+        host.cmd_batch = bus.publisher(KEYS.cmd_batch(host.host_name))
+        host._prepare_batched_ticks()
+        if not batched:
+            host._batched = False
+
+    def tick(self, payload: bytes) -> list[tuple[str, bytes]]:
+        """Hand the host a sense batch as its loop does; what it sent for it."""
+        host = self.host
+        host._take([Inbound("batch", KEYS.sense_batch, payload, True, None)])
+        if host._batch_tick is not None:
+            host._answer_batch_tick()
+        agents = host.due()
+        if agents:
+            host.finish_tick(host.share_tick(agents))
+        return [(item.key, bytes(item.payload)) for item in self.sent.drain()]
+
+
+@pytest.mark.parametrize("mode", ["rl", "random"])
+def test_a_batched_host_sends_what_its_agents_alone_send(mode):
+    engine = Engine(CFG.world, 1)
+    batched, alone = Host(engine, True, mode), Host(engine, False, mode)
+    assert batched.host._batched and not alone.host._batched
+    commands_key = KEYS.cmd_batch(batched.host.host_name)
+    telemetry = 0
+    deaths_seen = set()  # the ticks whose frames show a death
+    for tick in range(1200):
+        if tick == 700:
+            engine.resources.levels[1, :] = 0.0  # r1 dies at the next step
+        engine.frames_and_layouts(False, split=False)
+        payload = engine.last_sense_batch()
+        sent = batched.tick(payload)
+        assert sent == alone.tick(payload), f"tick {tick}"
+        commands = [p for k, p in sent if k == commands_key]
+        assert len(commands) == 1 and sent[0][0] == commands_key  # the commands first
+        assert decode(CommandBatch, commands[0]).tick == tick
+        telemetry += len(sent) - 1
+        if tick == 900:  # the simulator sends the tick again: the same answer again
+            again = batched.tick(payload)
+            assert again == alone.tick(payload) == [(commands_key, commands[0])]
+        engine.command_batch(commands[0])
+        if any(event.event == "death" for _, event in engine.step()):
+            deaths_seen.add(tick + 1)
+    assert 701 in deaths_seen
+    # Answered alone: the 120 whole seconds (every agent reports), the frames that show a
+    # death, and the frame sent again.
+    alone_ticks = set(range(0, 1200, 10)) | deaths_seen
+    batched_ticks = 1200 - len(alone_ticks)
+    assert batched.host.batched_ticks == batched_ticks
+    assert alone.host.batched_ticks == 0
+    assert telemetry > 3 * 120  # decisions between the seconds were reported as well
+    for name in ROBOTS:  # the same state in the end, the last frame's too
+        b, a = batched.host.cores[name], alone.host.cores[name]
+        assert b.hot.tolist() == a.hot.tolist()
+        assert b.learner.q == a.learner.q
+        assert b.last_frame is not None and a.last_frame is not None
+        width = frame_width(a.last_frame.sonar_count, a.last_frame.detection_count)
+        assert b.last_frame.data[:width].tolist() == a.last_frame.data[:width].tolist()
+    # A simulator that starts over: its ticks go back, every agent sees a new world.
+    fresh = Engine(CFG.world, 1)
+    for _ in range(30):
+        fresh.frames_and_layouts(False, split=False)
+        payload = fresh.last_sense_batch()
+        sent = batched.tick(payload)
+        assert sent == alone.tick(payload)
+        fresh.command_batch(sent[0][1])
+        fresh.step()
+    assert batched.host.batched_ticks == batched_ticks + 30 - 3  # 0, 10, 20: seconds
+
+
+def test_the_exchange_and_checkpoints_keep_agents_answering_alone(tmp_path):
+    engine = Engine(CFG.world, 1)
+    assert not Host(engine, True, "hybrid").host._batched
+    host = AgentHost(CFG, AgentOptions(ROBOTS, "rl", 1, KEYS.world, checkpoint_dir=tmp_path))
+    bus = InprocNetwork(verify=False).open("host")
+    for name in ROBOTS:
+        agent = host.agents[name] = _Agent(bus, KEYS.robot(name), True)
+        host._start_agent(bus, agent, engine.sonar_geometry(), [])
+    host._prepare_batched_ticks()
+    assert not host._batched
