@@ -238,7 +238,8 @@ class AgentCore:
 
     @property
     def counter(self) -> RewardCounter:
-        """The counts behind the running action's reward (a copy)."""
+        """The counts behind the running action's reward (a copy: changing it changes
+        nothing)."""
         hot = self.hot
         return RewardCounter(int(hot[WORKED]), int(hot[BELOW]), bool(hot[REFUELLED]))
 
@@ -264,7 +265,9 @@ class AgentCore:
 
     @property
     def last_frame(self) -> FrameView | None:
-        """The last frame answered, None before the first (and after a new world)."""
+        """The last frame answered, None before the first (and after a new world). A
+        batched host makes it only when it is read apart from a tick: read it through
+        ``AgentHost.cores``, which does."""
         return self._last_frame
 
     @last_frame.setter

@@ -199,9 +199,9 @@ class AgentHost(StopOnSignal):
         with scheduler.lock if scheduler is not None else contextlib.nullcontext():
             for name, geometry in geometries.items():
                 self._start_agent(bus, self.agents[name], geometry, declared)
+            self._prepare_batched_ticks()
             if scheduler is not None:
                 scheduler.attach(self)  # before the simulator can see a frame answered
-        self._prepare_batched_ticks()
         log.info(
             "%s for %s %s live (mode %s, seed %d%s)",
             "agent" if len(self.agents) == 1 else f"{len(self.agents)} agents",
@@ -336,8 +336,7 @@ class AgentHost(StopOnSignal):
                 timeout = SIM_GONE_GRACE_S if timeout is None else min(timeout, SIM_GONE_GRACE_S)
             first = self.inbox.get(timeout=timeout)
             self._take([first, *self.inbox.drain()] if first is not None else [])
-            if self._batch_tick is not None and not (self.stop_requested or self.ended):
-                self._answer_batch_tick()
+            self._answer_taken_batch()
             agents = self.due()
             if agents:
                 self.finish_tick(self.share_tick(agents))
@@ -356,12 +355,13 @@ class AgentHost(StopOnSignal):
             scheduler.detach(self)
         return self.last_world_state if self.ended else None
 
-    def take_queued(self) -> None:
-        """Take what the inbox holds now, without waiting; a sense batch that can be
-        answered in one call is answered (its agents do not exchange: no peer waits)."""
+    def take_queued(self, answer: bool = False) -> None:
+        """Take what the inbox holds now, without waiting. ``answer``: the scheduler's
+        pump, which alone answers ticks in process, answers a sense batch that can be
+        answered in one call now (its agents do not exchange: no peer waits for them)."""
         self._take(self.inbox.drain())
-        if self._batch_tick is not None and not (self.stop_requested or self.ended):
-            self._answer_batch_tick()
+        if answer:
+            self._answer_taken_batch()
 
     def _take(self, items: list[Inbound]) -> None:
         for item in items:
@@ -538,6 +538,11 @@ class AgentHost(StopOnSignal):
             self._frames_at,
             self._deciders,
         )
+
+    def _answer_taken_batch(self) -> None:
+        """Answer the sense batch taken last, unless the host stops or its world ended."""
+        if self._batch_tick is not None and not (self.stop_requested or self.ended):
+            self._answer_batch_tick()
 
     def _answer_batch_tick(self) -> None:
         """Answer the sense batch read last in one compiled call (hosted_tick); when it

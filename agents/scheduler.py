@@ -55,7 +55,7 @@ class HostScheduler:
         with self.lock:
             hosts = self._hosts
             for host in hosts:
-                host.take_queued()
+                host.take_queued(answer=True)
             shared = []
             for host in hosts:
                 agents = host.due()

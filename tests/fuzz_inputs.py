@@ -35,6 +35,7 @@ with atheris.instrument_imports(exclude=COMPILED):
     from agents.core import AgentCore, agent_rng
     from agents.exchange import KnowledgeExchange
     from agents.host import AgentHost, AgentOptions, _Agent
+    from agents.tick_kernel import LAST_TICK
     from simulator.driver import SimDriver, SimOptions
     from swarm.config import load_config
     from swarm.drops import DropCounter
@@ -81,8 +82,7 @@ SAID: list[bool] = []
 
 def batched_tick(data: bytes) -> None:
     RL_HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True))
-    if RL_HOST._batch_tick is not None:
-        RL_HOST._answer_batch_tick()
+    RL_HOST._answer_taken_batch()
     agents = RL_HOST.due()  # a tick that was not plain: each agent answers alone
     if agents:
         RL_HOST.finish_tick(RL_HOST.share_tick(agents))
@@ -118,6 +118,9 @@ def one_input(data: bytes) -> None:
             agent.pending = None  # keep the state small between inputs
         host._any_pending = False
         host._batch_tick = None
+    # As if the batched host had answered a tick before any: a valid batch that is not of
+    # a whole second goes its one-call way, whatever the inputs before it were.
+    RL_HOST._table[:, LAST_TICK] = -1.0
 
 
 if __name__ == "__main__":

@@ -14,7 +14,7 @@ from swarm.frame_layout import frame_width
 from swarm.inbox import Inbound, Inbox
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
-from swarm.messages import CommandBatch, decode
+from swarm.messages import CommandBatch, SenseBatch, WorldState, decode
 
 CFG = load_config("paper")
 KEYS = WorldKeys("batched")
@@ -38,12 +38,12 @@ class Host:
         if not batched:
             host._batched = False
 
-    def tick(self, payload: bytes) -> list[tuple[str, bytes]]:
-        """Hand the host a sense batch as its loop does; what it sent for it."""
+    def tick(self, payload: bytes, *more: Inbound) -> list[tuple[str, bytes]]:
+        """Hand the host a sense batch (and ``more`` in the same drain) as its loop does;
+        what it sent for it."""
         host = self.host
-        host._take([Inbound("batch", KEYS.sense_batch, payload, True, None)])
-        if host._batch_tick is not None:
-            host._answer_batch_tick()
+        host._take([Inbound("batch", KEYS.sense_batch, payload, True, None), *more])
+        host._answer_taken_batch()
         agents = host.due()
         if agents:
             host.finish_tick(host.share_tick(agents))
@@ -112,3 +112,60 @@ def test_the_exchange_and_checkpoints_keep_agents_answering_alone(tmp_path):
         host._start_agent(bus, agent, engine.sonar_geometry(), [])
     host._prepare_batched_ticks()
     assert not host._batched
+
+
+def batch_of(engine: Engine, robots: tuple[str, ...]) -> bytes:
+    """The engine's sense batch of this tick, with the frames of ``robots`` only."""
+    frames = dict(zip(engine.names, engine.last_frames()))
+    return SenseBatch(engine.tick, engine.time, robots, tuple(frames[r] for r in robots)).encode()
+
+
+def test_incomplete_ticks_skipped_frames_a_lost_simulator_and_the_end_alike():
+    engine = Engine(CFG.world, 1)
+    batched, alone = Host(engine, True), Host(engine, False)
+
+    def both(payload: bytes, *more: Inbound) -> list[tuple[str, bytes]]:
+        sent = batched.tick(payload, *more)
+        assert sent == alone.tick(payload, *more)
+        for _, answer in sent[:1]:
+            engine.command_batch(answer)
+        return sent
+
+    def frames() -> bytes:
+        engine.frames_and_layouts(False, split=False)
+        return engine.last_sense_batch()
+
+    for _ in range(25):
+        both(frames())
+        engine.step()
+    # A tick whose batch lacks r2: nobody answers yet; the next full batch is answered.
+    frames()
+    assert both(batch_of(engine, ("r0", "r1"))) == []
+    assert len(both(engine.last_sense_batch())) >= 1
+    engine.step()
+    # Two batches in one drain (a host behind the real-time clock): the newer answered.
+    older = frames()
+    engine.step()
+    newer = frames()
+    sent = both(older, Inbound("batch", KEYS.sense_batch, newer, True, None))
+    assert decode(CommandBatch, sent[0][1]).tick == engine.tick
+    # skipped: r0's and r1's frames of the incomplete tick, then the older batch's three
+    assert batched.host.skipped_frames == alone.host.skipped_frames == 2 + 3
+    engine.step()
+    # The simulator vanishes after its batch came: the batch is not answered.
+    gone = Inbound("sim", KEYS.alive_sim, b"", False, None)
+    assert both(frames(), gone) == []
+    back = Inbound("sim", KEYS.alive_sim, b"", True, None)
+    assert len(both(frames(), back)) >= 1
+    engine.step()
+    for _ in range(5):
+        both(frames())
+        engine.step()
+    # The world ends after its batch came: nothing more is sent.
+    ended = WorldState("ended", engine.tick, engine.time, 1, 0.1, engine.names, "lockstep", {})
+    end = Inbound("world", KEYS.world_state, ended.encode(), True, None)
+    assert both(frames(), end) == []
+    assert batched.host.ended and alone.host.ended
+    assert batched.host.batched_ticks > 20
+    for name in ROBOTS:
+        assert batched.host.cores[name].hot.tolist() == alone.host.cores[name].hot.tolist()
