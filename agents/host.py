@@ -494,34 +494,34 @@ class AgentHost(StopOnSignal):
         exchange, whose hooks run per agent, nor with checkpoints, whose times each agent
         keeps."""
         cores = [self.agents[name].core for name in self.options.robots]
-        if not self.batch or any(c is None or c.exchanging for c in cores):
+        if not self.batch or self.options.checkpoint_dir is not None:
             return
-        if self.options.checkpoint_dir is not None:
+        if any(c is None or c.exchanging for c in cores):
             return
-        known = [c for c in cores if c is not None]
-        width = max(len(c.sonars.cos) for c in known)
-        self._sonar_cos = np.zeros((len(known), width))
-        self._sonar_sin = np.zeros((len(known), width))
-        self._sonar_counts = np.array([len(c.sonars.cos) for c in known], dtype=np.int64)
-        for i, core in enumerate(known):
-            self._sonar_cos[i, : len(core.sonars.cos)] = core.sonars.cos
-            self._sonar_sin[i, : len(core.sonars.sin)] = core.sonars.sin
-        first = known[0]
-        if any(c._gains.tolist() != first._gains.tolist() for c in known):
-            return  # one configuration for all: never otherwise, but said plainly
+        n = len(cores)
+        sonars = [c.sonars for c in cores if c is not None]
+        width = max(len(s.cos) for s in sonars)
+        self._sonar_cos = np.zeros((n, width))
+        self._sonar_sin = np.zeros((n, width))
+        self._sonar_counts = np.array([len(s.cos) for s in sonars], dtype=np.int64)
+        for i, s in enumerate(sonars):
+            self._sonar_cos[i, : len(s.cos)] = s.cos
+            self._sonar_sin[i, : len(s.sin)] = s.sin
+        first = cores[0]  # every agent's are the same: made from the host's configuration
+        assert first is not None
         self._gains = first._gains
-        self._answer = np.zeros((len(known), 4))
-        self._tasks = np.zeros(len(known), dtype=np.int64)
-        self._frames_at = np.zeros((len(known), 2), dtype=np.int64)  # start, size in out
-        self._deciders = np.zeros(len(known), dtype=np.int64)
+        self._full, self._timeout = first._full, first._timeout
+        self._ticks_per_second = first.ticks_per_second
+        self._answer = np.zeros((n, 4))
+        self._tasks = np.zeros(n, dtype=np.int64)
+        self._frames_at = np.zeros((n, 2), dtype=np.int64)  # start, size in out
+        self._deciders = np.zeros(n, dtype=np.int64)
         self._names = tuple(self.options.robots)
         self._batched = True
         none = np.zeros((0, 5), dtype=np.int64)  # compiled or loaded now, not at a tick
         self._hosted_tick(np.zeros(1), none)
 
     def _hosted_tick(self, out: np.ndarray, matches: np.ndarray) -> tuple[float, int]:
-        first = self.agents[self.options.robots[0]].core
-        assert first is not None
         return hosted_tick(
             out,
             matches,
@@ -530,9 +530,9 @@ class AgentHost(StopOnSignal):
             self._sonar_sin,
             self._sonar_counts,
             self._gains,
-            first._full,
-            first._timeout,
-            first.ticks_per_second,
+            self._full,
+            self._timeout,
+            self._ticks_per_second,
             self._answer,
             self._tasks,
             self._frames_at,
