@@ -364,3 +364,18 @@ def read_matched_frames(
         if matches[r, 3] == READ:
             read += 1
     return read
+
+
+@_kernel
+def match_laid_out(places: np.ndarray, bounds: np.ndarray, matches: np.ndarray) -> None:
+    """The rows of :func:`match_wanted` for a batch already in the agents' layout
+    (swarm.carried.LaidOutBatch): ``places`` has a row per wanted robot found in the
+    batch, (j, its place k in the batch), in the batch's order; robot k's frame is from
+    ``bounds[k]`` to ``bounds[k + 1]`` of the batch's data, read."""
+    for r in range(places.shape[0]):
+        j, k = places[r, 0], places[r, 1]
+        matches[r, 0] = j
+        matches[r, 1] = bounds[k]
+        matches[r, 2] = bounds[k + 1] - bounds[k]
+        matches[r, 3] = READ
+        matches[r, 4] = k

@@ -17,6 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from agents import frame_kernels as fk
+from swarm.carried import LaidOutBatch
 from swarm.frame_layout import frame_array
 from swarm.messages import SCHEMA_VERSION, MessageError, SenseBatch, SenseFrame, decode
 
@@ -120,6 +121,10 @@ class BatchReader:
         self._names = np.empty((_BATCH_CAPACITY, 2), dtype=np.int64)
         self._frames = np.empty((_BATCH_CAPACITY, 2), dtype=np.int64)
         self._matches = np.empty((_BATCH_CAPACITY, 5), dtype=np.int64)
+        # A laid-out batch's robots, as of the last one (a simulator sends the same tuple
+        # at every tick), and where the host's robots are in it: (j, k) rows.
+        self._laid_out_robots: tuple[str, ...] | None = None
+        self._places = np.empty((0, 2), dtype=np.int64)
 
     def read(self, payload: bytes) -> list[tuple[str, FrameView | MessageError]]:
         """The frames of the host's robots in the batch, in its order: each as its view,
@@ -170,6 +175,22 @@ class BatchReader:
         if read is None or read[0] is None or not read[2]:
             return None
         return read[0], self._matches[: read[1]]  # valid until the next batch is read
+
+    def laid_out(self, batch: LaidOutBatch) -> tuple[np.ndarray, np.ndarray]:
+        """What :meth:`read_all` gives, for a batch carried in process with its frames
+        laid out already: (its data, the rows of the host's robots in it). A robot listed
+        twice has a row for each; the first one's frame is its frame of the tick."""
+        robots = batch.robots
+        if robots is not self._laid_out_robots:
+            index = {name: j for j, name in enumerate(self.robots)}
+            places = [(index[name], k) for k, name in enumerate(robots) if name in index]
+            self._places = np.array(places, dtype=np.int64).reshape(-1, 2)
+            self._laid_out_robots = robots
+        rows = len(self._places)
+        if rows > len(self._matches):  # only a batch that lists robots many times
+            self._matches = np.empty((rows, 5), dtype=np.int64)
+        fk.match_laid_out(self._places, batch.bounds, self._matches)
+        return batch.data, self._matches[:rows]
 
     def views(
         self, out: np.ndarray, matches: np.ndarray

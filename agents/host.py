@@ -43,6 +43,7 @@ from agents.frames import BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
 from agents.tick_kernel import HOT_SIZE, hosted_tick
 from swarm.bus import Bus, Publisher, ZenohBus
+from swarm.carried import LaidOutBatch
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.inbox import Inbound, Inbox
@@ -125,7 +126,8 @@ class AgentHost(StopOnSignal):
             self.keys.robot(name)  # a bad name fails here, before anything is declared
         self.batch = options.batch if options.batch is not None else len(options.robots) > 1
         self.host_name = options.host or f"host-{options.robots[0]}"
-        self.inbox = Inbox()
+        # In process the sense batch comes laid out, and no bytes need be made for it.
+        self.inbox = Inbox(carried=("batch",))
         self.drops = DropCounter(log)
         self.local = LocalPeers()
         self.stop_requested = False
@@ -464,10 +466,20 @@ class AgentHost(StopOnSignal):
         self._any_pending = True
 
     def _take_batch(self, item: Inbound) -> None:
-        if self._batch_tick is not None:
-            self._take_views(self._batch_tick)  # an older batch, not answered: as alone
+        older = self._batch_tick
+        if older is not None:
+            self._take_views(older)  # an older batch, not answered: as alone
             self._batch_tick = None
-        elif self._batched and not self._any_pending:
+        one_call = older is None and self._batched and not self._any_pending
+        laid_out = item.carried  # in process, the frames in their layout (swarm.carried)
+        if type(laid_out) is LaidOutBatch:
+            read = self._batch_reader.laid_out(laid_out)
+            if one_call:
+                self._batch_tick = read
+            else:
+                self._take_views(read)
+            return
+        if one_call:
             read = self._batch_reader.read_all(item.payload)
             if read is not None:
                 self._batch_tick = read  # answered in one call if it can (_loop)

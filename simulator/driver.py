@@ -28,7 +28,7 @@ import numpy as np
 from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
 from swarm.bus import Bus, Publisher, ZenohBus
-from swarm.carried import DecodedStatusBatch
+from swarm.carried import DecodedStatusBatch, LaidOutBatch
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.frame_layout import EXACT
@@ -424,8 +424,13 @@ class SimDriver(StopOnSignal):
         # In process, each frame goes with its layout, which the agent takes instead of
         # reading the bytes (swarm.carried); a tick beyond float64's integers, never; and
         # not when every agent takes the sense batch instead.
-        carry = bool(self.faces) and self.faces[0].sense.carries and e.tick < EXACT
+        # The sense batch goes with all of them (LaidOutBatch), and its bytes are made
+        # only for a subscriber that reads them.
+        exact = e.tick < EXACT
+        carry = bool(self.faces) and self.faces[0].sense.carries and exact
         carry = carry and any(face.sense.matching for face in self.faces)
+        batched = self.batch_pub.matching
+        carry_batch = batched and self.batch_pub.carries and exact
         frames: list[bytes] | None = None  # split out only for whoever takes them one by one
         if carry:
             frames, layouts = e.frames_and_layouts(True)
@@ -433,14 +438,18 @@ class SimDriver(StopOnSignal):
                 if face.sense.matching:
                     face.sense.put_with(frame, layout)
         else:
-            e.frames_and_layouts(False, split=False)
+            e.frames_and_layouts(carry_batch, split=False)
             if any(face.sense.matching for face in self.faces):
                 frames = e.last_frames()
                 for face, frame in zip(self.faces, frames):
                     if face.sense.matching:
                         face.sense.put(frame)
         self._tick_frames = frames
-        if self.batch_pub.matching:
+        if carry_batch:
+            data, bounds = e.last_layouts()
+            laid_out = LaidOutBatch(e.tick, e.time, e.names, data, bounds)
+            self.batch_pub.put_carried(laid_out, e.last_sense_batch)
+        elif batched:
             self.batch_pub.put(e.last_sense_batch())
         if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())

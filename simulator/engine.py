@@ -735,6 +735,11 @@ class Engine:
         """The frames that :meth:`frames_and_layouts` encoded last."""
         return self._frame_buffer.frames()
 
+    def last_layouts(self) -> tuple[np.ndarray, np.ndarray]:
+        """The layouts that :meth:`frames_and_layouts` wrote last with ``layouts``: every
+        robot's in one array, and each one's bounds in it (:meth:`FrameBuffer.layouts`)."""
+        return self._frame_buffer.layouts()
+
     def last_sense_batch(self) -> bytes:
         """The frames that :meth:`frames_and_layouts` encoded last, in one encoded
         :class:`~swarm.messages.SenseBatch` (written in one compiled pass)."""

@@ -491,6 +491,7 @@ class FrameBuffer:
         self.tick = 0
         self.time = 0.0
         self._batch = np.empty(size, dtype=np.uint8)
+        self.laid_out: np.ndarray | None = None  # the layouts written last, if asked for
 
     def grow(self, size: int) -> None:
         self.buf = np.empty(max(size, 2 * len(self.buf)), dtype=np.uint8)
@@ -498,6 +499,13 @@ class FrameBuffer:
     def frames(self) -> list[bytes]:
         """Each robot's frame written last, as bytes."""
         return _split(self.buf, self.offsets, self.size)
+
+    def layouts(self) -> tuple[np.ndarray, np.ndarray]:
+        """The layouts written last, all robots' in one new array, and their bounds in it
+        (a robot's from ``bounds[i]`` to ``bounds[i + 1]``; a copy, the buffer's own are
+        written again at the next tick)."""
+        assert self.laid_out is not None, "no layouts written with the last frames"
+        return self.laid_out, self.layout_offsets.copy()
 
     def batch(self, layout: BatchLayout) -> bytes:
         """The frames written last in one sense batch: the bytes of ``SenseBatch(tick,
@@ -548,7 +556,8 @@ def sense_and_encode_frames(
     call, as an agent keeps its last frame.
 
     Without ``split``, the frames stay in ``out`` (:meth:`FrameBuffer.frames`,
-    :meth:`FrameBuffer.batch`) and none is returned."""
+    :meth:`FrameBuffer.batch`, and with ``layouts`` :meth:`FrameBuffer.layouts`) and none
+    is returned."""
     size = -1
     while size < 0:
         size, flat = _sense_and_encode(
@@ -574,6 +583,7 @@ def sense_and_encode_frames(
         if size < 0:  # read again into more room: the same, a pure function of the state
             out.grow(-size)
     out.size, out.tick, out.time = size, tick, time
+    out.laid_out = flat if layouts else None
     if not split:
         return [], []
     frames = out.frames()

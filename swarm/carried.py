@@ -8,8 +8,9 @@ Over Zenoh only the bytes travel and ``carried`` is None, so every subscriber st
 bytes first-hand and checks them.
 
 What is carried: a Message for a message's payload; a :class:`DecodedStatusBatch` for a
-status batch; and for a sense frame, the frame in the layout that an agent reads it into
-(:mod:`swarm.frame_layout`), which the simulator's encoder writes beside the bytes.
+status batch; for a sense frame, the frame in the layout that an agent reads it into
+(:mod:`swarm.frame_layout`), which the simulator's encoder writes beside the bytes; and
+for a sense batch, every robot's frame in that layout (:class:`LaidOutBatch`).
 
 A subscriber whose inbox takes a tag's carried objects (``Inbox(carried=...)``) may get
 no bytes at all in process: :meth:`Publisher.put_carried` makes them only if another
@@ -30,7 +31,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from swarm.frame_layout import frame_array
-from swarm.messages import Message, MessageError, RobotStatus, SenseFrame, StatusBatch, decode
+from swarm.messages import (
+    Message,
+    MessageError,
+    RobotStatus,
+    SenseBatch,
+    SenseFrame,
+    StatusBatch,
+    decode,
+)
 
 
 class DecodedStatusBatch(NamedTuple):
@@ -40,6 +49,19 @@ class DecodedStatusBatch(NamedTuple):
     time: float
     robots: tuple[str, ...]
     statuses: tuple[RobotStatus, ...]
+
+
+class LaidOutBatch(NamedTuple):
+    """A :class:`~swarm.messages.SenseBatch` with its frames in the agents' layout: robot
+    ``robots[i]``'s is ``data[bounds[i] : bounds[i + 1]]``. A host reads its robots' rows
+    of it as they are (agents.frames.BatchReader.laid_out), as a batch reader would
+    have read them from the bytes."""
+
+    tick: int
+    time: float
+    robots: tuple[str, ...]
+    data: np.ndarray  # float64, every robot's layout one after the other
+    bounds: np.ndarray  # int64, len(robots) + 1
 
 
 class CarriedMismatch(AssertionError):
@@ -64,19 +86,36 @@ def _check(payload: bytes, carried: Any) -> None:
             raise CarriedMismatch("status_batch: a different number of statuses")
         for encoded, status in zip(batch.statuses, carried.statuses):
             _same(decode(RobotStatus, encoded), status, "status_batch.statuses")
+    elif isinstance(carried, LaidOutBatch):
+        batch = decode(SenseBatch, payload)
+        _same(batch.tick, carried.tick, "sense_batch.tick")
+        _same(batch.time, carried.time, "sense_batch.time")
+        _same(batch.robots, carried.robots, "sense_batch.robots")
+        bounds = carried.bounds
+        if bounds.dtype != np.int64 or bounds.shape != (len(batch.frames) + 1,):
+            raise CarriedMismatch(f"sense_batch: bounds of {bounds.dtype} {bounds.shape}")
+        for k, frame in enumerate(batch.frames):
+            _same_layout(frame, carried.data[bounds[k] : bounds[k + 1]], f"sense_batch[{k}]")
+        if bounds[-1] != len(carried.data):
+            raise CarriedMismatch("sense_batch: data beyond the last frame's layout")
     elif isinstance(carried, np.ndarray):
-        expected = frame_array(decode(SenseFrame, payload))
-        if carried.dtype != expected.dtype or carried.shape != expected.shape:
-            raise CarriedMismatch(
-                f"sense: a layout of {carried.dtype} {carried.shape} carried, "
-                f"{expected.dtype} {expected.shape} decoded"
-            )
-        if carried.tobytes() != expected.tobytes():
-            raise CarriedMismatch("sense: the layout carried differs from the frame decoded")
+        _same_layout(payload, carried, "sense")
     elif isinstance(carried, Message):
         _same(decode(type(carried), payload), carried, carried.KIND)
     else:
         raise CarriedMismatch(f"{type(carried).__name__} is not a kind that can be carried")
+
+
+def _same_layout(payload: bytes, carried: np.ndarray, path: str) -> None:
+    """``carried`` is the layout of the sense frame ``payload``, bit for bit."""
+    expected = frame_array(decode(SenseFrame, payload))
+    if carried.dtype != expected.dtype or carried.shape != expected.shape:
+        raise CarriedMismatch(
+            f"{path}: a layout of {carried.dtype} {carried.shape} carried, "
+            f"{expected.dtype} {expected.shape} decoded"
+        )
+    if carried.tobytes() != expected.tobytes():
+        raise CarriedMismatch(f"{path}: the layout carried differs from the frame decoded")
 
 
 def _same(decoded: Any, carried: Any, path: str) -> None:

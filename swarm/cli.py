@@ -377,14 +377,11 @@ def run(
         raise typer.Exit(1 if not swarm_run.stop_requested else 130)
 
 
-# In process, a host of this many robots or more takes the sense batch and answers with a
-# command batch (which lets it answer a tick in one compiled call, AgentHost's batched
-# ticks); a smaller one takes each robot's frame with its layout (swarm.carried), which
-# reads no bytes. Measured (`swarm run --transport inproc`, 30000 robot-ticks, seconds,
-# two runs each, batched against not): 3 robots 3.8, 4.3 against 2.5, 2.6; 10 robots
-# 5.8, 7.2 against 7.7, 9.6; 30 robots 4.3, 5.5 against 7.0, 6.0; 100 robots (600 s)
-# 9.6, 8.8 against 15.3, 15.0.
-INPROC_BATCH_ROBOTS = 8
+# In process every host takes the sense batch with its frames laid out (swarm.carried's
+# LaidOutBatch: no bytes made or read) and answers with a command batch, which lets it
+# answer a tick in one compiled call (AgentHost's batched ticks). Measured (`swarm run
+# --transport inproc --robots 3 --duration 3000 --no-progress`, wall_s): 3.45, 3.53, 3.31 s
+# against 4.53, 4.01, 3.94 s for each agent taking its robot's frame with its layout.
 
 
 def inproc_parts(
@@ -405,8 +402,7 @@ def inproc_parts(
         return driver
 
     def host(robots: tuple[str, ...]) -> AgentHost:
-        batch = len(robots) >= INPROC_BATCH_ROBOTS
-        options = AgentOptions(robots, mode, seed, world_id, batch=batch)
+        options = AgentOptions(robots, mode, seed, world_id, batch=True)
         return AgentHost(cfg, options, scheduler)
 
     return InprocParts(sim, host)

@@ -316,9 +316,12 @@ class SwarmRun:
             except StartInterrupted as exc:
                 log.warning("%s", exc)
             else:
+                # The progress display first: made after the token, its start-up (rich's
+                # import, a few tenths of a second) ran while the world did, and the run's
+                # wall time, from the world's "running" as the monitor takes it, lost it.
+                progress = RunProgress(o.duration) if o.progress else None
                 # Every agent is linked to us: now the simulator may start stepping.
                 declared.append(bus.token(k.alive_observer(OBSERVER)))
-                progress = RunProgress(o.duration) if o.progress else None
                 self._follow(sim, progress)
         finally:
             if progress is not None:

@@ -1,7 +1,8 @@
 """A host that answers whole sense batches in one compiled call (agents.host's batched
-ticks) gives the results of hosts whose agents answer one by one: ten robots in rl mode,
-hosted over Zenoh and in process (both batched), and in process in two hosts of five
-(each agent alone: fewer than swarm.cli.INPROC_BATCH_ROBOTS)."""
+ticks) gives the results of agents that answer one by one: ten robots in rl mode, hosted
+over Zenoh (the batch's bytes), in process in one host and in two hosts of five (the
+batch laid out, swarm.carried.LaidOutBatch), and over Zenoh one process per agent (each
+agent alone, its robot's own frames)."""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ from pathlib import Path
 
 import pytest
 
-from swarm.cli import INPROC_BATCH_ROBOTS
 from tests.test_integration_run import swarm_run
 from tests.test_integration_transports import _comparable
 
@@ -19,13 +19,18 @@ LAYOUTS = {
     "zenoh, ten agents hosted": ("--transport", "zenoh", "--agents-per-process", "10"),
     "inproc, ten agents in one host": ("--transport", "inproc"),
     "inproc, two hosts of five": ("--transport", "inproc", "--agents-per-process", "5"),
+    "zenoh, one process per agent": ("--transport", "zenoh", "--agents-per-process", "1"),
 }
-BATCHED = {"zenoh, ten agents hosted", "inproc, ten agents in one host"}
+HOSTS = {  # how many hosts answer in one call
+    "zenoh, ten agents hosted": 1,
+    "inproc, ten agents in one host": 1,
+    "inproc, two hosts of five": 2,
+    "zenoh, one process per agent": 0,
+}
 
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory) -> dict[str, Path]:
-    assert 5 < INPROC_BATCH_ROBOTS <= 10  # what the layouts above stand for
     base = tmp_path_factory.mktemp("batched")
     outs = {}
     for i, (name, args) in enumerate(LAYOUTS.items()):
@@ -60,8 +65,6 @@ def test_batched_and_unbatched_hosts_give_the_same_results(runs):
 def test_the_batched_hosts_answered_most_ticks_in_one_call(runs):
     for name, out in runs.items():
         counts = _batched_ticks(out)
-        if name in BATCHED:
-            # Not the whole seconds (a tenth), nor the ticks of a death: nine in ten.
-            assert len(counts) == 1 and 0.8 * TICKS < counts[0] < 0.9 * TICKS, (name, counts)
-        else:
-            assert counts == [], name
+        # Not the whole seconds (a tenth), nor the ticks of a death: nine in ten.
+        assert len(counts) == HOSTS[name], (name, counts)
+        assert all(0.8 * TICKS < count < 0.9 * TICKS for count in counts), (name, counts)

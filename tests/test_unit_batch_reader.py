@@ -204,3 +204,50 @@ def test_any_bytes_of_the_batchs_own_give_the_decoded_frames_or_decodes_error(ed
     own = [i for i in range(len(payload)) if i not in inside]
     moved = [(own[where % len(own)], value) for where, value in edits]
     assert_as_reference(edited(payload, moved, seed), NAMES[:3])
+
+
+@pytest.mark.parametrize("robots", [NAMES, NAMES[:1], NAMES[4:1:-1], ("r1", "nobody", "r5")])
+def test_a_laid_out_batch_gives_what_its_bytes_give(robots):
+    from swarm.carried import LaidOutBatch
+
+    engine = Engine(load_config("paper", robots=6).world, seed=5)
+    engine.step()
+    engine.frames_and_layouts(True, split=False)
+    payload = engine.last_sense_batch()
+    laid_out = LaidOutBatch(engine.tick, engine.time, engine.names, *engine.last_layouts())
+    reader = BatchReader(robots)
+    expected = reference(payload, robots)
+    for _ in range(2):  # the second time from the places kept for the same robots
+        out, matches = reader.laid_out(laid_out)
+        got = reader.views(out, matches)
+        assert [name for name, _ in got] == [name for name, _ in expected]
+        for (_, view), (_, wanted) in zip(got, expected):
+            assert isinstance(view, FrameView) and same(view, wanted)
+            assert view.data.tolist() == wanted.data[: len(view.data)].tolist()
+    # Another world's robots, in another order: their places are found again.
+    shuffled = tuple(reversed(engine.names))
+    data, bounds = engine.last_layouts()
+    frames = [data[bounds[k] : bounds[k + 1]] for k in range(len(bounds) - 1)][::-1]
+    again = LaidOutBatch(
+        engine.tick,
+        engine.time,
+        shuffled,
+        np.concatenate(frames),
+        np.cumsum([0, *map(len, frames)]).astype(np.int64),
+    )
+    got = reader.views(*reader.laid_out(again))
+    assert [name for name, _ in got] == [n for n in shuffled if n in robots]
+    for name, view in got:
+        k = engine.names.index(name)
+        assert view.data.tolist() == data[bounds[k] : bounds[k + 1]].tolist()
+
+
+def test_a_robot_twice_in_a_laid_out_batch_gets_a_row_each():
+    from swarm.carried import LaidOutBatch
+
+    data = np.arange(3 * fk.HEAD, dtype=np.float64)
+    bounds = np.array([0, fk.HEAD, 2 * fk.HEAD, 3 * fk.HEAD], dtype=np.int64)
+    twice = LaidOutBatch(1, 0.1, ("r0", "r1", "r0"), data, bounds)
+    out, matches = BatchReader(("r0",)).laid_out(twice)
+    assert out is data
+    assert matches[:, :3].tolist() == [[0, 0, fk.HEAD], [0, 2 * fk.HEAD, fk.HEAD]]

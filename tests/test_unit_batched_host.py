@@ -9,6 +9,7 @@ import pytest
 
 from agents.host import AgentHost, AgentOptions, _Agent
 from simulator.engine import Engine
+from swarm.carried import LaidOutBatch
 from swarm.config import load_config
 from swarm.frame_layout import frame_width
 from swarm.inbox import Inbound, Inbox
@@ -38,11 +39,16 @@ class Host:
         if not batched:
             host._batched = False
 
-    def tick(self, payload: bytes, *more: Inbound) -> list[tuple[str, bytes]]:
+    def tick(
+        self, payload: bytes, *more: Inbound, laid_out: LaidOutBatch | None = None
+    ) -> list[tuple[str, bytes]]:
         """Hand the host a sense batch (and ``more`` in the same drain) as its loop does;
-        what it sent for it."""
+        what it sent for it. ``laid_out``: the batch as it comes in process, its frames
+        laid out and no bytes."""
         host = self.host
-        host._take([Inbound("batch", KEYS.sense_batch, payload, True, None), *more])
+        if laid_out is not None:
+            payload = b""
+        host._take([Inbound("batch", KEYS.sense_batch, payload, True, laid_out), *more])
         host._answer_taken_batch()
         agents = host.due()
         if agents:
@@ -54,6 +60,7 @@ class Host:
 def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     engine = Engine(CFG.world, 1)
     batched, alone = Host(engine, True, mode), Host(engine, False, mode)
+    in_process = Host(engine, True, mode)  # takes the batches laid out
     assert batched.host._batched and not alone.host._batched
     commands_key = KEYS.cmd_batch(batched.host.host_name)
     telemetry = 0
@@ -61,10 +68,11 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     for tick in range(1200):
         if tick == 700:
             engine.resources.levels[1, :] = 0.0  # r1 dies at the next step
-        engine.frames_and_layouts(False, split=False)
+        engine.frames_and_layouts(True, split=False)
         payload = engine.last_sense_batch()
         sent = batched.tick(payload)
         assert sent == alone.tick(payload), f"tick {tick}"
+        assert sent == in_process.tick(payload, laid_out=laid_out(engine)), f"tick {tick}"
         commands = [p for k, p in sent if k == commands_key]
         assert len(commands) == 1 and sent[0][0] == commands_key  # the commands first
         assert decode(CommandBatch, commands[0]).tick == tick
@@ -72,6 +80,7 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
         if tick == 900:  # the simulator sends the tick again: the same answer again
             again = batched.tick(payload)
             assert again == alone.tick(payload) == [(commands_key, commands[0])]
+            assert in_process.tick(payload, laid_out=laid_out(engine)) == again
         engine.command_batch(commands[0])
         if any(event.event == "death" for _, event in engine.step()):
             deaths_seen.add(tick + 1)
@@ -80,7 +89,7 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     # death, and the frame sent again.
     alone_ticks = set(range(0, 1200, 10)) | deaths_seen
     batched_ticks = 1200 - len(alone_ticks)
-    assert batched.host.batched_ticks == batched_ticks
+    assert batched.host.batched_ticks == in_process.host.batched_ticks == batched_ticks
     assert alone.host.batched_ticks == 0
     assert telemetry > 3 * 120  # decisions between the seconds were reported as well
     for name in ROBOTS:  # the same state in the end, the last frame's too
@@ -100,6 +109,11 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
         fresh.command_batch(sent[0][1])
         fresh.step()
     assert batched.host.batched_ticks == batched_ticks + 30 - 3  # 0, 10, 20: seconds
+
+
+def laid_out(engine: Engine) -> LaidOutBatch:
+    """The batch of the frames the engine laid out last, as the simulator carries it."""
+    return LaidOutBatch(engine.tick, engine.time, engine.names, *engine.last_layouts())
 
 
 def test_the_exchange_and_checkpoints_keep_agents_answering_alone(tmp_path):

@@ -197,3 +197,38 @@ def test_a_checking_network_makes_the_bytes_and_checks_them():
     assert taker.drain()[0].payload == telemetry().encode()
     with pytest.raises(CarriedMismatch):
         publisher.put_carried(telemetry(updates=9), telemetry().encode)
+
+
+def test_a_sense_batch_carries_every_frames_layout_bit_for_bit():
+    from simulator.engine import Engine
+    from swarm.carried import LaidOutBatch
+    from swarm.config import load_config
+
+    engine = Engine(load_config("paper", robots=3).world, 1)
+    engine.step()
+    engine.frames_and_layouts(True, split=False)
+    payload = engine.last_sense_batch()
+    data, bounds = engine.last_layouts()
+    right = LaidOutBatch(engine.tick, engine.time, engine.names, data, bounds)
+    check_carried(payload, right)
+    changed = data.copy()
+    changed[bounds[1] + 2] = np.nextafter(changed[bounds[1] + 2], 10.0)  # r1's x, one ulp
+    shifted = bounds.copy()
+    shifted[1] += 1
+    wrongs = [
+        right._replace(data=changed),
+        right._replace(data=np.append(data, 0.0)),  # data beyond the last frame
+        right._replace(bounds=shifted),
+        right._replace(bounds=bounds.astype(np.int32)),
+        right._replace(robots=("r0", "r2", "r1")),
+        right._replace(tick=engine.tick + 1),
+        right._replace(time=float(engine.tick)),
+    ]
+    for wrong in wrongs:
+        with pytest.raises(CarriedMismatch):
+            check_carried(payload, wrong)
+    # The layouts are the engine's of that tick: the next tick's are new arrays.
+    engine.step()
+    engine.frames_and_layouts(True, split=False)
+    assert engine.last_layouts()[0] is not data
+    check_carried(payload, right)
