@@ -139,12 +139,17 @@ class KnowledgeExchange:
 
     def share(self, core: AgentCore, frame: FrameView) -> None:
         """The agent's state as of this tick is final: answer queries of this tick from it."""
-        snap = Snapshot(frame.tick, tuple(core.thresholds), core.expert.value, frame.x, frame.y)
+        self.share_at(core, frame.tick, frame.x, frame.y)
+
+    def share_at(self, core: AgentCore, tick: int, x: float, y: float) -> None:
+        """:meth:`share` of the frame of ``tick`` at (``x``, ``y``) (a batched host's,
+        which makes no view of the frame)."""
+        snap = Snapshot(tick, tuple(core.thresholds), core.expert.value, x, y)
         with self.lock:
-            self.snapshots[frame.tick] = snap
+            self.snapshots[tick] = snap
             while len(self.snapshots) > SNAPSHOTS_KEPT:
                 self.snapshots.popitem(last=False)
-            oldest = frame.tick - SNAPSHOTS_KEPT
+            oldest = tick - SNAPSHOTS_KEPT
             if self._answered_from <= oldest:  # most ticks: nothing in it is that old
                 self.answered = {a for a in self.answered if a[0] > oldest}
                 self._answered_from = min((a[0] for a in self.answered), default=math.inf)

@@ -46,6 +46,7 @@ from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import LaidOutBatch
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
+from swarm.frame_layout import TICK, X, Y
 from swarm.inbox import Inbound, Inbox
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
@@ -138,6 +139,7 @@ class AgentHost(StopOnSignal):
         # what a batched tick needs besides (_prepare_batched_ticks).
         self._table = np.zeros((len(options.robots), HOT_SIZE))
         self._batched = False  # each sense batch answered in one compiled call if it can
+        self._exchanges: list[tuple[KnowledgeExchange, AgentCore]] = []  # hybrid: each agent's
         self._batch_tick: tuple[np.ndarray, np.ndarray] | None = None  # read, not answered
         self._unsettled: np.ndarray | None = None  # the frames of _frames_at: see _settle
         self._any_pending = False  # some agent holds a frame (AgentHost._Agent.pending)
@@ -360,7 +362,8 @@ class AgentHost(StopOnSignal):
     def take_queued(self, answer: bool = False) -> None:
         """Take what the inbox holds now, without waiting. ``answer``: the scheduler's
         pump, which alone answers ticks in process, answers a sense batch that can be
-        answered in one call now (its agents do not exchange: no peer waits for them)."""
+        answered in one call now: in such a tick no agent asks a peer, and each shares its
+        state in the call's wake, before any host's agents ask (HostScheduler.pump)."""
         self._take(self.inbox.drain())
         if answer:
             self._answer_taken_batch()
@@ -501,15 +504,22 @@ class AgentHost(StopOnSignal):
     # ---- batched ticks ------------------------------------------------------------------
 
     def _prepare_batched_ticks(self) -> None:
-        """Answer each sense batch with one compiled call for all agents (hosted_tick)
-        where nothing but the agents' own state is at stake: not with the knowledge
-        exchange, whose hooks run per agent, nor with checkpoints, whose times each agent
-        keeps."""
+        """Answer each sense batch with one compiled call for all agents (hosted_tick),
+        but not with checkpoints, whose times each agent keeps. With the knowledge
+        exchange, a tick is answered so only when no agent fuses or asks in it (most
+        ticks: an agent asks every exchange period); its agents then share their state
+        of the tick after the call, as each would after its answer (share_tick)."""
         cores = [self.agents[name].core for name in self.options.robots]
         if not self.batch or self.options.checkpoint_dir is not None:
             return
-        if any(c is None or c.exchanging for c in cores):
+        if any(c is None for c in cores):
             return
+        exchanges = [(c.exchange, c) for c in cores if c is not None and c.exchanging]
+        if not all(isinstance(x, KnowledgeExchange) for x, _ in exchanges):
+            return
+        if exchanges and len(exchanges) != len(cores):
+            return  # a host's agents are all of one mode
+        self._exchanges = exchanges
         n = len(cores)
         sonars = [c.sonars for c in cores if c is not None]
         width = max(len(s.cos) for s in sonars)
@@ -563,6 +573,9 @@ class AgentHost(StopOnSignal):
         out, matches = self._batch_tick
         self._batch_tick = None
         answer, tasks = self._answer, self._tasks
+        if self._exchanges and self._exchange_due(out, matches):
+            self._take_views((out, matches))
+            return
         tick, deciding = self._hosted_tick(out, matches)
         if tick < 0:
             self._take_views((out, matches))
@@ -583,6 +596,11 @@ class AgentHost(StopOnSignal):
             tasks[i] = -1 if decided.task is None else int(decided.task.on)
             if decided.telemetry is not None:
                 reports.append((agent, decided.telemetry))
+        if self._exchanges:
+            starts = self._frames_at[:, 0]
+            xs, ys = out[starts + X].tolist(), out[starts + Y].tolist()
+            for (exchange, core), x, y in zip(self._exchanges, xs, ys):
+                exchange.share_at(core, int(tick), x, y)
         batch = CommandBatch(
             int(tick),
             self._names,
@@ -596,6 +614,20 @@ class AgentHost(StopOnSignal):
         for agent, telemetry in reports:
             telemetry.dropped = self.drops.total
             agent.telemetry.put_carried(telemetry, telemetry.encode)
+
+    def _exchange_due(self, out: np.ndarray, matches: np.ndarray) -> bool:
+        """Whether an agent's exchange acts at the batch's tick (it fuses an offer left
+        during the last tick, or it asks: at its phase, or after a death), which its
+        hooks do agent by agent."""
+        if len(matches) == 0:
+            return True
+        tick = out[matches[0, 1] + TICK]
+        for exchange, _ in self._exchanges:
+            if exchange.pending or exchange.death_pending:
+                return True
+            if tick % exchange.period_ticks == exchange.phase:
+                return True
+        return False
 
     def _take_views(self, read: tuple[np.ndarray, np.ndarray]) -> None:
         """Each agent takes its frame of a batch read by BatchReader.read_all as alone."""

@@ -116,9 +116,44 @@ def laid_out(engine: Engine) -> LaidOutBatch:
     return LaidOutBatch(engine.tick, engine.time, engine.names, *engine.last_layouts())
 
 
-def test_the_exchange_and_checkpoints_keep_agents_answering_alone(tmp_path):
+def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send():
+    """Hybrid mode: a tick in which an agent fuses or asks goes agent by agent; in the
+    others every agent shares its state after the one call, as it would alone."""
     engine = Engine(CFG.world, 1)
-    assert not Host(engine, True, "hybrid").host._batched
+    batched, alone = Host(engine, True, "hybrid"), Host(engine, False, "hybrid")
+    assert batched.host._batched and not alone.host._batched
+    events_key = KEYS.robot("r0").exchange_events.rsplit("/", 1)[-1]
+    events = 0
+    deaths_seen = set()  # the ticks whose frames show a death
+    for tick in range(1500):
+        if tick == 700:
+            engine.resources.levels[1, :] = 0.0  # r1 dies at the next step: it asks all
+        engine.frames_and_layouts(True, split=False)
+        payload = engine.last_sense_batch()
+        sent = batched.tick(payload, laid_out=laid_out(engine))
+        assert sent == alone.tick(payload), f"tick {tick}"
+        events += sum(key.endswith(events_key) for key, _ in sent)
+        engine.command_batch(sent[0][1])
+        if any(event.event == "death" for _, event in engine.step()):
+            deaths_seen.add(tick + 1)
+    assert 701 in deaths_seen and events >= 1
+    exchanges = [batched.host.agents[r].core.exchange for r in ROBOTS]
+    asks = {t for x in exchanges for t in range(1500) if t % x.period_ticks == x.phase}
+    assert len(asks) == 3 * 5  # each agent asks every 300 ticks, at its own phase
+    # Alone: the seconds, the ticks of an ask or of a death, and those in which an agent
+    # fuses an offer that a peer left (at most one a fusion event).
+    alone_ticks = set(range(0, 1500, 10)) | asks | deaths_seen
+    most = 1500 - len(alone_ticks)
+    assert most - events <= batched.host.batched_ticks <= most
+    assert alone.host.batched_ticks == 0
+    for name in ROBOTS:
+        b, a = batched.host.cores[name], alone.host.cores[name]
+        assert b.hot.tolist() == a.hot.tolist() and b.exchanges == a.exchanges
+        assert b.exchange.snapshots == a.exchange.snapshots
+
+
+def test_checkpoints_keep_agents_answering_alone(tmp_path):
+    engine = Engine(CFG.world, 1)
     host = AgentHost(CFG, AgentOptions(ROBOTS, "rl", 1, KEYS.world, checkpoint_dir=tmp_path))
     bus = InprocNetwork(verify=False).open("host")
     for name in ROBOTS:

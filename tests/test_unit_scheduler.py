@@ -7,6 +7,7 @@ import threading
 import pytest
 
 from agents.core import AgentCore
+from agents.host import AgentHost
 from swarm.cli import inproc_parts
 from swarm.config import load_config
 from swarm.run import RunOptions, SwarmRun
@@ -18,12 +19,20 @@ def test_in_process_ticks_run_in_the_simulators_thread(tmp_path, monkeypatch, pe
     handoff, and the run still completes with every robot's agent answering."""
     threads: list[str] = []
     on_view = AgentCore.on_view
+    hosted_tick = AgentHost._hosted_tick
 
     def recording(self, frame):
         threads.append(threading.current_thread().name)
         return on_view(self, frame)
 
+    def recording_all(self, out, matches):  # a batched tick: every agent's at once
+        tick, deciding = hosted_tick(self, out, matches)
+        if tick >= 0:
+            threads.extend([threading.current_thread().name] * len(self.agents))
+        return tick, deciding
+
     monkeypatch.setattr(AgentCore, "on_view", recording)
+    monkeypatch.setattr(AgentHost, "_hosted_tick", recording_all)
     cfg = load_config("paper")
     options = RunOptions(
         robots=3,
