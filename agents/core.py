@@ -354,13 +354,23 @@ class AgentCore:
         tick = frame.tick
         second = tick % self.ticks_per_second == 0
         if second:
-            self.expert.update(frame.lifetime, frame.points)
+            self._at_second(frame)
         task = None
         if actuator != self.actuator:
             self.actuator = actuator
             task = TaskCommand(tick, actuator)
         telemetry = self.telemetry(frame, decision) if decision or second else None
         return AgentOutput(VelocityCommand(tick, v, w), task, telemetry)
+
+    def report(self, frame: FrameView) -> Telemetry:
+        """What :meth:`conclude` adds to a whole second's frame when the action runs on
+        (a batched host's, whose kernel answered the rest): the expert state's update,
+        and the telemetry."""
+        self._at_second(frame)
+        return self.telemetry(frame, False)
+
+    def _at_second(self, frame: FrameView) -> None:
+        self.expert.update(frame.lifetime, frame.points)
 
     def _start(self, frame: FrameView, state: int) -> None:
         hot = self.hot

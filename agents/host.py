@@ -41,12 +41,12 @@ from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
 from agents.frames import BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
-from agents.tick_kernel import HOT_SIZE, hosted_tick
+from agents.tick_kernel import HOT_SIZE, RUNNING, hosted_tick
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import LaidOutBatch
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
-from swarm.frame_layout import TICK, X, Y
+from swarm.frame_layout import TICK
 from swarm.inbox import Inbound, Inbox
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
@@ -534,7 +534,7 @@ class AgentHost(StopOnSignal):
         self._gains = first._gains
         self._full, self._timeout = first._full, first._timeout
         self._ticks_per_second = first.ticks_per_second
-        self._answer = np.zeros((n, 4))
+        self._answer = np.zeros((n, 6))  # hosted_tick's: status, state, v, w, x, y
         self._tasks = np.zeros(n, dtype=np.int64)
         self._frames_at = np.zeros((n, 2), dtype=np.int64)  # start, size in out
         self._deciders = np.zeros(n, dtype=np.int64)
@@ -554,7 +554,6 @@ class AgentHost(StopOnSignal):
             self._gains,
             self._full,
             self._timeout,
-            self._ticks_per_second,
             self._answer,
             self._tasks,
             self._frames_at,
@@ -585,27 +584,34 @@ class AgentHost(StopOnSignal):
         self._waiting_since = None
         reports = []
         frames_at = self._frames_at
-        for i in self._deciders[:deciding].tolist():  # a decision: Python
-            agent = self.agents[self.options.robots[i]]
-            assert agent.core is not None
+        deciders = self._deciders[:deciding].tolist()
+        second = tick % self._ticks_per_second == 0  # every agent reports
+        robots = self.options.robots
+        for i in range(len(robots)) if second else deciders:  # Python's part
+            agent = self.agents[robots[i]]
+            core = agent.core
+            assert core is not None
             start, size = frames_at[i].tolist()
             frame = FrameView(out[start : start + size])
-            status, state = int(answer[i, 0]), int(answer[i, 1])
-            decided = agent.core.conclude(frame, status, state, 0.0, 0.0, False)
+            status = int(answer[i, 0])
+            if status == RUNNING:  # only its report: the kernel answered the rest
+                reports.append((agent, core.report(frame)))
+                continue
+            decided = core.conclude(frame, status, int(answer[i, 1]), 0.0, 0.0, False)
             answer[i, 2], answer[i, 3] = decided.velocity.v, decided.velocity.w
             tasks[i] = -1 if decided.task is None else int(decided.task.on)
             if decided.telemetry is not None:
                 reports.append((agent, decided.telemetry))
+        rows = answer.tolist()
         if self._exchanges:
-            starts = self._frames_at[:, 0]
-            xs, ys = out[starts + X].tolist(), out[starts + Y].tolist()
-            for (exchange, core), x, y in zip(self._exchanges, xs, ys):
-                exchange.share_at(core, int(tick), x, y)
+            at = int(tick)
+            for (exchange, core), row in zip(self._exchanges, rows):
+                exchange.share_at(core, at, row[4], row[5])
         batch = CommandBatch(
             int(tick),
             self._names,
-            tuple(answer[:, 2].tolist()),
-            tuple(answer[:, 3].tolist()),
+            tuple([row[2] for row in rows]),
+            tuple([row[3] for row in rows]),
             tuple(tasks.tolist()),
         )
         payload = batch.encode()

@@ -23,7 +23,7 @@ from agents import behavior_kernels
 from agents.behavior_kernels import WORK, behave
 from swarm import frame_layout
 from swarm.frame_layout import DEATHS as FRAME_DEATHS
-from swarm.frame_layout import LEVELS, REFILLING, SONARS, TICK, TIME, WORKING
+from swarm.frame_layout import LEVELS, REFILLING, SONARS, TICK, TIME, WORKING, X, Y
 from swarm.jit import compiled
 
 # The hot state's layout. A flag is 0.0 or 1.0; an action is its code, or -1.0 for none.
@@ -111,7 +111,6 @@ def hosted_tick(
     gains: np.ndarray,
     full_level: float,
     timeout: float,
-    ticks_per_second: int,
     answer: np.ndarray,
     tasks: np.ndarray,
     frames: np.ndarray,
@@ -122,16 +121,17 @@ def hosted_tick(
     frame, its agent's index, its start in ``out`` and its size. Agent ``i`` keeps its
     hot state in ``table[i]``, its sonars' directions in the first ``sonar_counts[i]`` of
     ``sonar_cos[i]`` and ``sonar_sin[i]``; its answer goes to ``answer[i]`` (status,
-    state, v, w) and ``tasks[i]`` (the task code of a command batch: NO_TASK, 0 or 1). A
-    status other than RUNNING leaves the rest to the agent's Python (its decision), the
-    actuator too: its index goes to ``deciders``, in the agents' order. Each agent's
-    frame's start and size in ``out`` go to ``frames[i]``.
+    state, v, w, and the frame's x and y, which the exchange shares) and ``tasks[i]``
+    (the task code of a command batch: NO_TASK, 0 or 1). A status other than RUNNING
+    leaves the rest to the agent's Python (its decision), the actuator too: its index
+    goes to ``deciders``, in the agents' order. Each agent's frame's start and size in
+    ``out`` go to ``frames[i]``.
 
     Only a plain tick is answered here: a frame for every agent, of the same tick, after
-    the agent's last, with the sonars of its geometry and no death, and not a whole
-    simulated second (when every agent reports). Otherwise nothing is changed and the
-    tick is -1.0: each agent answers its frame as it would alone. Returns (the tick,
-    how many agents decide)."""
+    the agent's last, with the sonars of its geometry and no death. Otherwise nothing is
+    changed and the tick is -1.0: each agent answers its frame as it would alone. At a
+    whole simulated second every agent reports as well, which is the host's Python's
+    (AgentCore.report). Returns (the tick, how many agents decide)."""
     n = table.shape[0]
     if n == 0 or matches.shape[0] != n:
         return -1.0, 0
@@ -142,7 +142,7 @@ def hosted_tick(
             return -1.0, 0
         starts[i] = r
     tick = out[matches[0, 1] + TICK]
-    if tick < 0.0 or tick % ticks_per_second == 0.0:
+    if tick < 0.0:
         return -1.0, 0
     for r in range(n):
         i, start = matches[r, 0], matches[r, 1]
@@ -170,6 +170,8 @@ def hosted_tick(
         answer[i, 1] = state
         answer[i, 2] = v
         answer[i, 3] = w
+        answer[i, 4] = out[start + X]
+        answer[i, 5] = out[start + Y]
         tasks[i] = NO_TASK
         frames[i, 0] = start
         frames[i, 1] = size

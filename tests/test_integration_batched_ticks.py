@@ -65,6 +65,6 @@ def test_batched_and_unbatched_hosts_give_the_same_results(runs):
 def test_the_batched_hosts_answered_most_ticks_in_one_call(runs):
     for name, out in runs.items():
         counts = _batched_ticks(out)
-        # Not the whole seconds (a tenth), nor the ticks of a death: nine in ten.
+        # Not the first tick, nor the ticks of a death: nearly all.
         assert len(counts) == HOSTS[name], (name, counts)
-        assert all(0.8 * TICKS < count < 0.9 * TICKS for count in counts), (name, counts)
+        assert all(0.95 * TICKS < count < TICKS for count in counts), (name, counts)

@@ -85,9 +85,10 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
         if any(event.event == "death" for _, event in engine.step()):
             deaths_seen.add(tick + 1)
     assert 701 in deaths_seen
-    # Answered alone: the 120 whole seconds (every agent reports), the frames that show a
-    # death, and the frame sent again.
-    alone_ticks = set(range(0, 1200, 10)) | deaths_seen
+    # Answered alone: the first frame (no last tick to follow) and the frames that show a
+    # death (the frame sent again is answered again, not counted). The 120 whole seconds,
+    # in which every agent reports, are answered in one call too.
+    alone_ticks = {0} | deaths_seen
     batched_ticks = 1200 - len(alone_ticks)
     assert batched.host.batched_ticks == in_process.host.batched_ticks == batched_ticks
     assert alone.host.batched_ticks == 0
@@ -108,7 +109,7 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
         assert sent == alone.tick(payload)
         fresh.command_batch(sent[0][1])
         fresh.step()
-    assert batched.host.batched_ticks == batched_ticks + 30 - 3  # 0, 10, 20: seconds
+    assert batched.host.batched_ticks == batched_ticks + 30 - 1  # 0: a new world
 
 
 def laid_out(engine: Engine) -> LaidOutBatch:
@@ -140,9 +141,9 @@ def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send():
     exchanges = [batched.host.agents[r].core.exchange for r in ROBOTS]
     asks = {t for x in exchanges for t in range(1500) if t % x.period_ticks == x.phase}
     assert len(asks) == 3 * 5  # each agent asks every 300 ticks, at its own phase
-    # Alone: the seconds, the ticks of an ask or of a death, and those in which an agent
+    # Alone: the first, the ticks of an ask or of a death, and those in which an agent
     # fuses an offer that a peer left (at most one a fusion event).
-    alone_ticks = set(range(0, 1500, 10)) | asks | deaths_seen
+    alone_ticks = {0} | asks | deaths_seen
     most = 1500 - len(alone_ticks)
     assert most - events <= batched.host.batched_ticks <= most
     assert alone.host.batched_ticks == 0
