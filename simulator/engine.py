@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -29,6 +28,7 @@ from simulator.sensors import (
     range_bearing,
     sonar_ranges,
 )
+from simulator.step_kernels import DEATHS, LIFE_COLUMNS, LIFE_STEPS, TOTAL_WORK_STEPS, WORK_STEPS
 from simulator.world import Arena
 from swarm.config import RESOURCE_TYPES, WorldConfig
 from swarm.messages import (
@@ -80,17 +80,54 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-@dataclass
 class Life:
-    """Book-keeping of one robot across its lives, in whole steps so that sums are exact."""
+    """Book-keeping of one robot across its lives, in whole steps so that sums are exact.
 
-    dt: float
-    points_per_step: float
-    life_steps: int = 0
-    work_steps: int = 0
-    total_work_steps: int = 0
-    deaths: int = 0
-    lives: list[float] = field(default_factory=list)  # lengths of the lives that ended, s
+    Its counts are a row of the engine's ``life_counts`` (LIFE_STEPS ...), which the
+    resource step's compiled pass counts and the frames' pass reads, for all robots at
+    once; this object reads and writes that row."""
+
+    def __init__(self, dt: float, points_per_step: float, counts: np.ndarray) -> None:
+        self.dt = dt
+        self.points_per_step = points_per_step
+        self.counts = counts
+        self.lives: list[float] = []  # lengths of the lives that ended, s
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The row is the engine's: a pickle would copy it (Engine.from_state links it).
+        return {k: v for k, v in self.__dict__.items() if k != "counts"}
+
+    @property
+    def life_steps(self) -> int:
+        return int(self.counts[LIFE_STEPS])
+
+    @life_steps.setter
+    def life_steps(self, steps: int) -> None:
+        self.counts[LIFE_STEPS] = steps
+
+    @property
+    def work_steps(self) -> int:
+        return int(self.counts[WORK_STEPS])
+
+    @work_steps.setter
+    def work_steps(self, steps: int) -> None:
+        self.counts[WORK_STEPS] = steps
+
+    @property
+    def total_work_steps(self) -> int:
+        return int(self.counts[TOTAL_WORK_STEPS])
+
+    @total_work_steps.setter
+    def total_work_steps(self, steps: int) -> None:
+        self.counts[TOTAL_WORK_STEPS] = steps
+
+    @property
+    def deaths(self) -> int:
+        return int(self.counts[DEATHS])
+
+    @deaths.setter
+    def deaths(self, deaths: int) -> None:
+        self.counts[DEATHS] = deaths
 
     @property
     def lifetime(self) -> float:
@@ -126,7 +163,8 @@ class Engine:
         self.last_command = np.full(n, -math.inf)
         self.actuator = np.zeros(n, dtype=bool)
         pps = cfg.task_area.points_per_s * cfg.dt
-        self.lives = [Life(cfg.dt, pps) for _ in range(n)]
+        self.life_counts = np.zeros((n, LIFE_COLUMNS), dtype=np.int64)
+        self.lives = [Life(cfg.dt, pps, self.life_counts[i]) for i in range(n)]
         self.last_step = ResourceStep(
             np.zeros((n, len(RESOURCE_TYPES)), bool),
             np.zeros(n, bool),
@@ -193,6 +231,7 @@ class Engine:
     def from_state(cls, state: dict[str, Any]) -> Engine:
         engine = cls.__new__(cls)
         engine.__dict__.update(state)
+        engine._link_lives()
         engine._map_bodies()
         # checkpoints written before the compiled step kept it as a list
         engine.holding = np.asarray(engine.holding, dtype=bool)
@@ -203,6 +242,25 @@ class Engine:
         engine._batch_layout = frames.BatchLayout(engine.names)
         load_kernels()
         return engine
+
+    def _link_lives(self) -> None:
+        """Each restored Life reads and writes its row of ``life_counts`` again; a
+        checkpoint written before the counts were an array kept them in each Life."""
+        if "life_counts" not in self.__dict__:
+            self.life_counts = np.array(
+                [
+                    [
+                        life.__dict__.pop("life_steps"),
+                        life.__dict__.pop("work_steps"),
+                        life.__dict__.pop("deaths"),
+                        life.__dict__.pop("total_work_steps"),
+                    ]
+                    for life in self.lives
+                ],
+                dtype=np.int64,
+            ).reshape(-1, LIFE_COLUMNS)
+        for life, row in zip(self.lives, self.life_counts):
+            life.counts = row
 
     # ---- construction -------------------------------------------------------------------
 
@@ -428,13 +486,11 @@ class Engine:
         else:
             self._step_bodies()
         # Written over: the last step's arrays are read until this step, never after.
-        step = self.resources.step(self.pos, self.actuator, self.cfg.dt, into=self.last_step)
+        # The lives' counts of the step are the resource step's (life_counts).
+        step = self.resources.step(
+            self.pos, self.actuator, self.cfg.dt, into=self.last_step, lives=self.life_counts
+        )
         self.last_step = step
-        for life, working in zip(self.lives, step.working.tolist()):
-            life.life_steps += 1
-            if working:
-                life.work_steps += 1
-                life.total_work_steps += 1
         self.tick += 1
         events: list[tuple[int, RobotEvent]] = []
         for i in step.dead.tolist():
@@ -711,10 +767,6 @@ class Engine:
         """:meth:`encoded_frames`, and with ``layouts`` each frame in the layout of
         :mod:`swarm.frame_layout` as well (what an agent reads the bytes into). Without
         ``split``, none: :meth:`last_frames` and :meth:`last_sense_batch` give them."""
-        counts = np.array(
-            [(life.life_steps, life.work_steps, life.deaths) for life in self.lives],
-            dtype=np.int64,
-        ).reshape(-1, 3)
         cfg = self.cfg
         return frames.sense_and_encode_frames(
             self._frame_layout,
@@ -724,7 +776,7 @@ class Engine:
             self.pos,
             self.yaw,
             (self.motor, self.resources.levels, self.last_step.refilling, self.actuator),
-            counts,
+            self.life_counts,
             (cfg.dt, cfg.task_area.points_per_s * cfg.dt),  # Life's lifetime and points
             self._frame_buffer,
             layouts,

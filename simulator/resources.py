@@ -21,6 +21,9 @@ class ResourceStep:
     dead: np.ndarray  # (D,) the indices of those who died
 
 
+_NO_LIVES = np.zeros((0, step_kernels.LIFE_COLUMNS), dtype=np.int64)  # nothing to count
+
+
 class ResourceModel:
     """Levels of every robot, (N, R) in [0, 1], and the rules that change them."""
 
@@ -56,11 +59,17 @@ class ResourceModel:
         return step_kernels.within(pos, self._task_xy, float(self._task_r2))
 
     def step(
-        self, pos: np.ndarray, actuator: np.ndarray, dt: float, into: ResourceStep | None = None
+        self,
+        pos: np.ndarray,
+        actuator: np.ndarray,
+        dt: float,
+        into: ResourceStep | None = None,
+        lives: np.ndarray | None = None,
     ) -> ResourceStep:
         """Consume, refill, and report deaths (a level reached 0) for one step: a new
         :class:`ResourceStep`, or ``into`` written over (the engine's, every step: its
-        arrays are then valid until the next step)."""
+        arrays are then valid until the next step). ``lives``: the engine's counts of the
+        robots' lives, which the step counts in the same pass (step_kernels.resources)."""
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
         n, r = self.levels.shape
@@ -96,6 +105,7 @@ class ResourceModel:
             step.working,
             step.died,
             dead_rows,
+            _NO_LIVES if lives is None else lives,
         )
         step.dead = dead_rows[:dead]
         return step

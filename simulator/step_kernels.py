@@ -208,6 +208,13 @@ def in_view(rng: np.ndarray, bearing: np.ndarray, reach: float, half_fov: float)
     return seen.reshape(rng.shape)
 
 
+# The columns of the counts of every robot's life that :func:`resources` keeps (the
+# engine's ``life_counts``; the frames' pass reads the first three): the steps of its
+# life, the steps it worked in it, its deaths, the steps it worked in all its lives.
+LIFE_STEPS, WORK_STEPS, DEATHS, TOTAL_WORK_STEPS = 0, 1, 2, 3
+LIFE_COLUMNS = 4
+
+
 @compiled
 def resources(
     pos: np.ndarray,
@@ -225,12 +232,17 @@ def resources(
     working: np.ndarray,
     died: np.ndarray,
     dead: np.ndarray,
+    lives: np.ndarray,
 ) -> int:
     """One step of :class:`simulator.resources.ResourceModel`: ``levels`` (N, R) in place,
     and into the given arrays refilling (N, R), in_task (N,), working (N,), died (N,), and
     the indices of those who died (``dead`` (N,), whose first entries they fill: their
     count is returned). The arrays come in, rather than out, because numba rebuilds the
     Python type of each array a kernel returns, a few hundred nanoseconds each.
+
+    ``lives``: the engine's counts of each robot's life (LIFE_STEPS ...), (N,
+    LIFE_COLUMNS), counted for the step: a step of life, and one of work if it worked; or (0, 4),
+    counting nothing.
 
     A robot whose centre is within a station's radius gains that station's ``gain`` row
     per second; every robot consumes ``consumption`` per second; levels stay in [0, 1]; a
@@ -262,6 +274,11 @@ def resources(
         dx, dy = x - task_xy[0], y - task_xy[1]
         in_task[i] = dx * dx + dy * dy <= task_r2
         working[i] = in_task[i] and actuator[i]
+        if lives.shape[0] > 0:
+            lives[i, LIFE_STEPS] += 1
+            if working[i]:
+                lives[i, WORK_STEPS] += 1
+                lives[i, TOTAL_WORK_STEPS] += 1
     return count
 
 
@@ -309,6 +326,7 @@ def warm_up() -> None:
         np.zeros((1, 2), dtype=np.bool_),
         *(np.zeros(1, dtype=np.bool_) for _ in range(3)),
         np.zeros(1, dtype=np.int64),
+        np.zeros((1, LIFE_COLUMNS), dtype=np.int64),
     )
     _warm = True
 
