@@ -44,6 +44,10 @@ class ResourceModel:
         self._task_xy = np.array([ta.x, ta.y])
         self._task_r2 = float(ta.radius**2)
 
+    def __getstate__(self) -> dict:
+        # The kept arguments hold the engine's arrays: they are found again after a restore.
+        return {k: v for k, v in self.__dict__.items() if k != "_fast"}
+
     def at_station(self, pos: np.ndarray) -> np.ndarray:
         """(N, S) bool: robot centre within a station's radius."""
         d = pos[:, None, :] - self._station_xy[None, :, :]
@@ -69,7 +73,18 @@ class ResourceModel:
         """Consume, refill, and report deaths (a level reached 0) for one step: a new
         :class:`ResourceStep`, or ``into`` written over (the engine's, every step: its
         arrays are then valid until the next step). ``lives``: the engine's counts of the
-        robots' lives, which the step counts in the same pass (step_kernels.resources)."""
+        robots' lives, which the step counts in the same pass (step_kernels.resources).
+
+        The engine steps with the same arrays every time: their checks are made once,
+        and the pass's arguments kept for the next step with the same ones (``_fast``)."""
+        fast = self.__dict__.get("_fast")
+        if fast is not None:
+            key = fast[0]  # the same objects (identity: arrays do not compare as values)
+            same = key[0] is pos and key[1] is actuator and key[2] is into and key[5] == dt
+            if same and key[3] is self.levels and key[4] is lives:
+                assert into is not None
+                into.dead = self._dead_rows[: step_kernels.resources(*fast[1])]
+                return into
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
         n, r = self.levels.shape
@@ -89,7 +104,7 @@ class ResourceModel:
                 np.empty(0, dtype=np.int64),
             )
             dead_rows = np.empty(n, dtype=np.int64)
-        dead = step_kernels.resources(
+        args = (
             np.ascontiguousarray(pos, dtype=float),
             np.ascontiguousarray(actuator, dtype=bool),
             self.levels,
@@ -107,7 +122,9 @@ class ResourceModel:
             dead_rows,
             _NO_LIVES if lives is None else lives,
         )
-        step.dead = dead_rows[:dead]
+        step.dead = dead_rows[: step_kernels.resources(*args)]
+        if reuse and args[0] is pos and args[1] is actuator and dead_rows is self._dead_rows:
+            self._fast = ((pos, actuator, into, self.levels, lives, dt), args)
         return step
 
     def restart(self, index: int) -> None:

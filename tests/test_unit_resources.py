@@ -324,3 +324,31 @@ def test_station_blocks_push_along_the_wall():
     assert blocker_max < 0.5, f"blocker pushed {blocker_max:.2f} m from the station"
     assert pusher_min > 0.5, f"pusher reached {pusher_min:.2f} m from the station"
     assert engine.power(0).levels[1] == 1.0
+
+
+def test_a_step_with_the_same_arrays_gives_what_a_step_with_new_ones_gives():
+    """The arguments kept for a step with the engine's own arrays (ResourceModel._fast)
+    give the numbers of a step that checks everything again."""
+    rng = np.random.default_rng(3)
+    consumption = rng.uniform(0.01, 0.05, (4, 2))
+    kept, fresh = model(consumption), model(consumption)
+    pos = np.array([[1.0, 1.0], [6.3, 4.6], [0.6, 0.6], [3.0, 2.5]])
+    actuator = np.array([True, False, True, True])
+    lives = np.zeros((4, 4), dtype=np.int64)
+    lives_fresh = lives.copy()
+    into = kept.step(pos, actuator, 0.1, lives=lives)
+    fresh.step(pos.copy(), actuator.copy(), 0.1, lives=lives_fresh)
+    for k in range(400):
+        pos[:] += rng.normal(0.0, 0.05, pos.shape)
+        actuator[:] = rng.random(4) < 0.5
+        if k == 200:
+            kept.restart(2)
+            fresh.restart(2)
+        step = kept.step(pos, actuator, 0.1, into=into, lives=lives)
+        alone = fresh.step(pos.copy(), actuator.copy(), 0.1, lives=lives_fresh)
+        assert step is into
+        for name in ("refilling", "in_task", "working", "died", "dead"):
+            assert getattr(step, name).tolist() == getattr(alone, name).tolist(), (k, name)
+        assert kept.levels.tolist() == fresh.levels.tolist()
+    assert lives.tolist() == lives_fresh.tolist() and lives[:, 0].min() > 0
+    assert kept._fast[0][0] is pos  # the kept arguments were used
