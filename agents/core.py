@@ -210,6 +210,11 @@ class AgentCore:
         """The resources' thresholds (a new list: assign one to change them)."""
         return self.hot[THRESHOLDS : THRESHOLDS + 2].tolist()
 
+    def threshold_pair(self) -> tuple[float, float]:
+        """The thresholds as a tuple (what a snapshot of the exchange keeps)."""
+        low, high = self.hot[THRESHOLDS : THRESHOLDS + 2].tolist()
+        return low, high
+
     @thresholds.setter
     def thresholds(self, values: list[float]) -> None:
         if len(values) != 2:

@@ -59,6 +59,9 @@ class LocalPeers:
         self.members: list[KnowledgeExchange] = []
 
 
+_new = tuple.__new__
+
+
 class Snapshot(NamedTuple):
     """An agent's state as of one tick: what it answers queries of that tick with (a
     named tuple: one is made by every agent at every tick)."""
@@ -96,7 +99,10 @@ class KnowledgeExchange:
         self.events = bus.publisher(robot.exchange_events)
         self.local = local if local is not None else LocalPeers()
         self.local.members.append(self)
-        self.lock = threading.Condition()
+        # The condition's own lock, taken directly where nobody waits (a tick's share):
+        # the condition's context manager is a Python call around it.
+        self._mutex = threading.RLock()
+        self.lock = threading.Condition(self._mutex)
         self.snapshots: OrderedDict[int, Snapshot] = OrderedDict()
         self.pending: list[tuple[int, Offer]] = []  # (the asker's tick, its offer)
         self.answered: set[tuple[int, bytes]] = set()
@@ -143,19 +149,25 @@ class KnowledgeExchange:
 
     def share_at(self, core: AgentCore, tick: int, x: float, y: float) -> None:
         """:meth:`share` of the frame of ``tick`` at (``x``, ``y``) (a batched host's,
-        which makes no view of the frame)."""
-        snap = Snapshot(tick, tuple(core.thresholds), core.expert.value, x, y)
-        with self.lock:
-            self.snapshots[tick] = snap
-            while len(self.snapshots) > SNAPSHOTS_KEPT:
-                self.snapshots.popitem(last=False)
+        which makes no view of the frame). Every agent shares at every tick: what is
+        left of it in Python is kept to a few steps."""
+        # Snapshot(...), without the named tuple's Python-level constructor
+        snap = _new(Snapshot, (tick, core.threshold_pair(), core.expert.value, x, y))
+        snapshots = self.snapshots
+        with self._mutex:
+            snapshots[tick] = snap
+            if len(snapshots) > SNAPSHOTS_KEPT:
+                while len(snapshots) > SNAPSHOTS_KEPT:
+                    snapshots.popitem(last=False)
             oldest = tick - SNAPSHOTS_KEPT
             if self._answered_from <= oldest:  # most ticks: nothing in it is that old
                 self.answered = {a for a in self.answered if a[0] > oldest}
                 self._answered_from = min((a[0] for a in self.answered), default=math.inf)
             if self.waiting:
                 self.lock.notify_all()
-        self._move_to(snap.x, snap.y)
+        box = self._same_cells
+        if box is None or not (box[0] <= x < box[1] and box[2] <= y < box[3]):
+            self._move_to(x, y)
 
     def ask(self, core: AgentCore, frame: FrameView) -> None:
         """Ask, if it is time (after every hosted agent has shared its state of the tick)."""

@@ -627,7 +627,7 @@ class AgentHost(StopOnSignal):
         hooks do agent by agent."""
         if len(matches) == 0:
             return True
-        tick = out[matches[0, 1] + TICK]
+        tick = out[matches[0, 1] + TICK].item()
         for exchange, _ in self._exchanges:
             if exchange.pending or exchange.death_pending:
                 return True

@@ -77,7 +77,11 @@ def test_a_query_is_answered_once_and_forgotten_once_out_of_time():
     from swarm.messages import ExchangeQuery
 
     exchange = _exchange(2.0)
-    core = SimpleNamespace(thresholds=[0.3, 0.6], expert=SimpleNamespace(value=5.0))
+    core = SimpleNamespace(
+        thresholds=[0.3, 0.6],
+        threshold_pair=lambda: (0.3, 0.6),
+        expert=SimpleNamespace(value=5.0),
+    )
 
     def share(tick: int) -> None:  # what share reads of a core and a frame
         exchange.share(core, SimpleNamespace(tick=tick, x=10.0, y=10.0))
