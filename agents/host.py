@@ -43,7 +43,7 @@ from agents.frames import BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
 from agents.tick_kernel import HOT_SIZE, RUNNING, hosted_tick
 from swarm.bus import Bus, Publisher, ZenohBus
-from swarm.carried import LaidOutBatch
+from swarm.carried import LaidOutBatch, LaidOutCommands
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
 from swarm.frame_layout import TICK
@@ -147,7 +147,8 @@ class AgentHost(StopOnSignal):
         self.skipped_frames = 0
         self.sim_gone = False
         self._sim_gone_since: float | None = None  # not yet said: the end may follow
-        self.last_batch: tuple[int, bytes] | None = None  # the last command batch sent
+        # The last command batch sent: its bytes, or in process its numbers laid out.
+        self.last_batch: tuple[int, bytes | LaidOutCommands] | None = None
         self.last_world_state: tuple[int, float] | None = None
         self.ended = False  # the world said it ended
         self._waiting_since: float | None = None  # first frame of an incomplete tick
@@ -607,16 +608,21 @@ class AgentHost(StopOnSignal):
             at = int(tick)
             for (exchange, core), row in zip(self._exchanges, rows):
                 exchange.share_at(core, at, row[4], row[5])
-        batch = CommandBatch(
-            int(tick),
-            self._names,
-            tuple([row[2] for row in rows]),
-            tuple([row[3] for row in rows]),
-            tuple(tasks.tolist()),
-        )
-        payload = batch.encode()
-        self.cmd_batch.put(payload)
-        self.last_batch = (batch.tick, payload)
+        if self.cmd_batch.carries:  # in process: the numbers as they are (swarm.carried)
+            commands = LaidOutCommands(int(tick), self._names, answer[:, 2:4].copy(), tasks.copy())
+            self.cmd_batch.put_carried(commands, commands.encode)
+            self.last_batch = (commands.tick, commands)
+        else:
+            batch = CommandBatch(
+                int(tick),
+                self._names,
+                tuple([row[2] for row in rows]),
+                tuple([row[3] for row in rows]),
+                tuple(tasks.tolist()),
+            )
+            payload = batch.encode()
+            self.cmd_batch.put(payload)
+            self.last_batch = (batch.tick, payload)
         for agent, telemetry in reports:
             telemetry.dropped = self.drops.total
             agent.telemetry.put_carried(telemetry, telemetry.encode)
@@ -659,7 +665,11 @@ class AgentHost(StopOnSignal):
         frame again when its answer did not come (lost in a reconnection)."""
         if self.cmd_batch is not None:
             if self.last_batch is not None and self.last_batch[0] == tick:
-                self.cmd_batch.put(self.last_batch[1])
+                sent = self.last_batch[1]
+                if isinstance(sent, LaidOutCommands):
+                    self.cmd_batch.put_carried(sent, sent.encode)
+                else:
+                    self.cmd_batch.put(sent)
                 self.last_batch = (tick - 1, b"")  # once per tick, not once per robot
             return
         publishers = (agent.cmd_task, agent.cmd_vel)

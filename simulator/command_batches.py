@@ -19,6 +19,7 @@ import numpy as np
 
 from swarm import frame_layout
 from swarm import msgpack_kernels as mk
+from swarm.carried import LaidOutCommands
 from swarm.jit import compiled
 from swarm.messages import SCHEMA_VERSION, CommandBatch
 
@@ -156,6 +157,28 @@ def read_and_apply(
     status, tick, count = _read(buf, names, at, schema_version, rows, values, tasks)
     if status != mk.READ:
         return status, 0, 0, 0
+    set_actuators = apply_entries(
+        rows, values, tasks, count, target, last_command, actuator, now, max_v, max_w
+    )
+    return status, tick, count, set_actuators
+
+
+@_kernel
+def apply_entries(
+    rows: np.ndarray,
+    values: np.ndarray,
+    tasks: np.ndarray,
+    count: int,
+    target: np.ndarray,
+    last_command: np.ndarray,
+    actuator: np.ndarray,
+    now: float,
+    max_v: float,
+    max_w: float,
+) -> int:
+    """A batch's first ``count`` entries (robot ``rows[k]``: (v, w) ``values[k]``, task
+    code ``tasks[k]``) applied in their order as ``Engine.set_actuator`` and
+    ``Engine.command`` apply each; how many set an actuator."""
     set_actuators = 0
     for k in range(count):
         i = rows[k]
@@ -165,7 +188,7 @@ def read_and_apply(
         target[i, 0] = _clip(values[k, 0], max_v)
         target[i, 1] = _clip(values[k, 1], max_w)
         last_command[i] = now
-    return status, tick, count, set_actuators
+    return set_actuators
 
 
 class CommandBatchReader:
@@ -173,6 +196,12 @@ class CommandBatchReader:
     reads a batch into, kept from one batch to the next."""
 
     def __init__(self, robots: Sequence[str]) -> None:
+        self.robots = tuple(robots)
+        # The robots of the last laid-out batch (a host sends the same tuple every tick)
+        # and their rows in this world.
+        self._laid_out_robots: tuple[str, ...] | None = None
+        self._laid_out_rows = np.empty(0, dtype=np.int64)
+        self._laid_out_list: list[int] = []
         encoded = [name.encode() for name in robots]
         self.names = np.frombuffer(b"".join(encoded) or b"\0", dtype=np.uint8)
         self.at = np.cumsum([0, *map(len, encoded)]).astype(np.int64)
@@ -211,6 +240,39 @@ class CommandBatchReader:
             return None
         return tick, self.scratch[0][:count].tolist(), set_actuators
 
+    def apply_laid_out(
+        self,
+        commands: LaidOutCommands,
+        target: np.ndarray,
+        last_command: np.ndarray,
+        actuator: np.ndarray,
+        now: float,
+        limits: tuple[float, float],
+    ) -> tuple[int, list[int], int] | None:
+        """:meth:`apply` of a batch carried in process with its numbers in arrays; None
+        if it names a robot not in this world, and nothing is applied."""
+        robots = commands.robots
+        if robots is not self._laid_out_robots:
+            index = {name: i for i, name in enumerate(self.robots)}
+            if any(name not in index for name in robots):
+                return None
+            self._laid_out_rows = np.array([index[n] for n in robots], dtype=np.int64)
+            self._laid_out_list = self._laid_out_rows.tolist()
+            self._laid_out_robots = robots
+        rows = self._laid_out_rows
+        set_actuators = apply_entries(
+            rows,
+            commands.values,
+            commands.tasks,
+            len(rows),
+            target,
+            last_command,
+            actuator,
+            now,
+            *limits,
+        )
+        return commands.tick, self._laid_out_list, set_actuators
+
 
 _warm = False
 
@@ -223,5 +285,8 @@ def warm_up() -> None:
         return
     reader = CommandBatchReader(["r0"])
     batch = CommandBatch(0, ("r0",), (0.1,), (0.0,), (-1,)).encode()
-    reader.apply(batch, np.zeros((1, 2)), np.zeros(1), np.zeros(1, dtype=bool), 0.0, (1.0, 1.0))
+    arrays = (np.zeros((1, 2)), np.zeros(1), np.zeros(1, dtype=bool), 0.0, (1.0, 1.0))
+    reader.apply(batch, *arrays)
+    laid_out = LaidOutCommands(0, ("r0",), np.zeros((1, 2)), np.full(1, -1, dtype=np.int64))
+    reader.apply_laid_out(laid_out, *arrays)
     _warm = True

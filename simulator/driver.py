@@ -28,7 +28,7 @@ import numpy as np
 from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
 from swarm.bus import Bus, Publisher, ZenohBus
-from swarm.carried import DecodedStatusBatch, LaidOutBatch
+from swarm.carried import DecodedStatusBatch, LaidOutBatch, LaidOutCommands
 from swarm.config import SwarmConfig, config_to_dict
 from swarm.drops import DropCounter
 from swarm.frame_layout import EXACT
@@ -116,7 +116,8 @@ class SimDriver(StopOnSignal):
         self.options = options
         self.engine = self._make_engine()
         self.keys = WorldKeys(options.world_id)
-        self.inbox = Inbox()
+        # In process a batched host's commands come laid out, and need no bytes.
+        self.inbox = Inbox(carried=("batch",))
         self.drops = DropCounter(log)
         self.schedule_resets = 0  # real time: ticks that ended too late to catch up
         self._reset_logged_at = -math.inf
@@ -340,9 +341,15 @@ class SimDriver(StopOnSignal):
 
     def _on_batch(self, item: Inbound) -> tuple[str, ...]:
         """A host's command batch applied; the robots it answered this tick for."""
-        read = self.engine.command_batch(item.payload)  # in one compiled pass
-        if read is None:
-            return self._on_decoded_batch(item)
+        commands = item.carried  # in process, its numbers in arrays (swarm.carried)
+        if type(commands) is LaidOutCommands:
+            read = self.engine.laid_out_commands(commands)
+            if read is None:
+                return self._apply_decoded(item.key, commands.batch())
+        else:
+            read = self.engine.command_batch(item.payload)  # in one compiled pass
+            if read is None:
+                return self._on_decoded_batch(item)
         tick, rows = read
         if tick != self.engine.tick:
             return ()
@@ -359,13 +366,17 @@ class SimDriver(StopOnSignal):
         except MessageError as exc:
             self.drops.drop("invalid", item.key, str(exc))
             return ()
+        return self._apply_decoded(item.key, batch)
+
+    def _apply_decoded(self, key: str, batch: CommandBatch) -> tuple[str, ...]:
+        """A decoded batch applied entry by entry: a robot not in this world is a drop."""
         engine = self.engine
         index = engine.index
         rows, v, w = [], [], []
         for name, vi, wi, task in zip(batch.robots, batch.v, batch.w, batch.task):
             i = index.get(name)
             if i is None:
-                self.drops.drop("unknown robot", item.key, f"no robot {name!r} in this world")
+                self.drops.drop("unknown robot", key, f"no robot {name!r} in this world")
                 continue
             if task >= 0:
                 engine.set_actuator(i, task == 1)

@@ -30,6 +30,7 @@ from simulator.sensors import (
 )
 from simulator.step_kernels import DEATHS, LIFE_COLUMNS, LIFE_STEPS, TOTAL_WORK_STEPS, WORK_STEPS
 from simulator.world import Arena
+from swarm.carried import LaidOutCommands
 from swarm.config import RESOURCE_TYPES, WorldConfig
 from swarm.messages import (
     Fiducial,
@@ -465,6 +466,21 @@ class Engine:
         m = self.model
         read = self._command_reader.apply(
             payload, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
+        )
+        if read is None:
+            return None
+        tick, rows, set_actuators = read
+        if set_actuators:
+            self._observation = None
+        return tick, rows
+
+    def laid_out_commands(self, commands: LaidOutCommands) -> tuple[int, list[int]] | None:
+        """:meth:`command_batch` of a batch carried in process with its numbers in arrays
+        (swarm.carried.LaidOutCommands); None if it names a robot not in this world, and
+        then nothing is applied."""
+        m = self.model
+        read = self._command_reader.apply_laid_out(
+            commands, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
         )
         if read is None:
             return None

@@ -10,7 +10,8 @@ bytes first-hand and checks them.
 What is carried: a Message for a message's payload; a :class:`DecodedStatusBatch` for a
 status batch; for a sense frame, the frame in the layout that an agent reads it into
 (:mod:`swarm.frame_layout`), which the simulator's encoder writes beside the bytes; and
-for a sense batch, every robot's frame in that layout (:class:`LaidOutBatch`).
+for a sense batch, every robot's frame in that layout (:class:`LaidOutBatch`); and for a
+host's command batch, its numbers in arrays (:class:`LaidOutCommands`).
 
 A subscriber whose inbox takes a tag's carried objects (``Inbox(carried=...)``) may get
 no bytes at all in process: :meth:`Publisher.put_carried` makes them only if another
@@ -32,6 +33,7 @@ import numpy as np
 
 from swarm.frame_layout import frame_array
 from swarm.messages import (
+    CommandBatch,
     Message,
     MessageError,
     RobotStatus,
@@ -62,6 +64,30 @@ class LaidOutBatch(NamedTuple):
     robots: tuple[str, ...]
     data: np.ndarray  # float64, every robot's layout one after the other
     bounds: np.ndarray  # int64, len(robots) + 1
+
+
+class LaidOutCommands(NamedTuple):
+    """A :class:`~swarm.messages.CommandBatch` with its numbers in arrays, as a batched
+    host has them: robot ``robots[k]``'s (v, w) is ``values[k]`` and its task code
+    ``tasks[k]``. The simulator applies them as they are (simulator.command_batches)."""
+
+    tick: int
+    robots: tuple[str, ...]
+    values: np.ndarray  # float64 (N, 2), C-contiguous
+    tasks: np.ndarray  # int64 (N,)
+
+    def batch(self) -> CommandBatch:
+        return CommandBatch(
+            self.tick,
+            self.robots,
+            tuple(self.values[:, 0].tolist()),
+            tuple(self.values[:, 1].tolist()),
+            tuple(self.tasks.tolist()),
+        )
+
+    def encode(self) -> bytes:
+        """The bytes of :meth:`batch`, for whoever reads bytes (and for a resend)."""
+        return self.batch().encode()
 
 
 class CarriedMismatch(AssertionError):
@@ -98,6 +124,17 @@ def _check(payload: bytes, carried: Any) -> None:
             _same_layout(frame, carried.data[bounds[k] : bounds[k + 1]], f"sense_batch[{k}]")
         if bounds[-1] != len(carried.data):
             raise CarriedMismatch("sense_batch: data beyond the last frame's layout")
+    elif isinstance(carried, LaidOutCommands):
+        values, tasks = carried.values, carried.tasks
+        if values.dtype != np.float64 or values.shape != (len(carried.robots), 2):
+            raise CarriedMismatch(f"cmd_batch: values of {values.dtype} {values.shape}")
+        if (
+            not values.flags.c_contiguous
+            or tasks.dtype != np.int64
+            or tasks.shape != (len(values),)
+        ):
+            raise CarriedMismatch(f"cmd_batch: values or tasks ({tasks.dtype}) not as laid out")
+        _same(decode(CommandBatch, payload), carried.batch(), "cmd_batch")
     elif isinstance(carried, np.ndarray):
         _same_layout(payload, carried, "sense")
     elif isinstance(carried, Message):

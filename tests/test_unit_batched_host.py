@@ -9,7 +9,7 @@ import pytest
 
 from agents.host import AgentHost, AgentOptions, _Agent
 from simulator.engine import Engine
-from swarm.carried import LaidOutBatch
+from swarm.carried import LaidOutBatch, LaidOutCommands
 from swarm.config import load_config
 from swarm.frame_layout import frame_width
 from swarm.inbox import Inbound, Inbox
@@ -25,7 +25,11 @@ ROBOTS = ("r0", "r1", "r2")
 class Host:
     """An AgentHost wired by hand to an in-process bus, and what it sends."""
 
-    def __init__(self, engine: Engine, batched: bool, mode: str = "rl") -> None:
+    def __init__(
+        self, engine: Engine, batched: bool, mode: str = "rl", carries: bool = False
+    ) -> None:
+        """``carries``: the commands go with their numbers laid out, as in process;
+        otherwise bytes alone, as over Zenoh."""
         self.host = AgentHost(CFG, AgentOptions(ROBOTS, mode, 1, KEYS.world))
         bus = InprocNetwork(verify=False).open("host")
         self.sent = Inbox()
@@ -35,6 +39,7 @@ class Host:
             agent = host.agents[name] = _Agent(bus, KEYS.robot(name), True)
             host._start_agent(bus, agent, engine.sonar_geometry(), [])
         host.cmd_batch = bus.publisher(KEYS.cmd_batch(host.host_name))
+        host.cmd_batch.carries = carries
         host._prepare_batched_ticks()
         if not batched:
             host._batched = False
@@ -60,7 +65,7 @@ class Host:
 def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     engine = Engine(CFG.world, 1)
     batched, alone = Host(engine, True, mode), Host(engine, False, mode)
-    in_process = Host(engine, True, mode)  # takes the batches laid out
+    in_process = Host(engine, True, mode, carries=True)  # the batches laid out, both ways
     assert batched.host._batched and not alone.host._batched
     commands_key = KEYS.cmd_batch(batched.host.host_name)
     telemetry = 0
@@ -91,6 +96,8 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     alone_ticks = {0} | deaths_seen
     batched_ticks = 1200 - len(alone_ticks)
     assert batched.host.batched_ticks == in_process.host.batched_ticks == batched_ticks
+    assert isinstance(in_process.host.last_batch[1], LaidOutCommands)  # what went, carried
+    assert isinstance(batched.host.last_batch[1], bytes)
     assert alone.host.batched_ticks == 0
     assert telemetry > 3 * 120  # decisions between the seconds were reported as well
     for name in ROBOTS:  # the same state in the end, the last frame's too
@@ -121,7 +128,7 @@ def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send():
     """Hybrid mode: a tick in which an agent fuses or asks goes agent by agent; in the
     others every agent shares its state after the one call, as it would alone."""
     engine = Engine(CFG.world, 1)
-    batched, alone = Host(engine, True, "hybrid"), Host(engine, False, "hybrid")
+    batched, alone = Host(engine, True, "hybrid", carries=True), Host(engine, False, "hybrid")
     assert batched.host._batched and not alone.host._batched
     events_key = KEYS.robot("r0").exchange_events.rsplit("/", 1)[-1]
     events = 0

@@ -11,6 +11,7 @@ import pytest
 
 from simulator.driver import SimDriver, SimOptions
 from simulator.engine import Engine
+from swarm.carried import CarriedMismatch, LaidOutCommands, check_carried
 from swarm.config import load_config
 from swarm.inbox import Inbound
 from swarm.keys import WorldKeys
@@ -174,3 +175,65 @@ def test_the_driver_answers_for_each_hosts_robots_and_drops_what_it_cannot_apply
     bad = Inbound("batch", KEYS.cmd_batch("h"), _payloads_not_read(names)["a NaN"], True)
     assert sim._handle(bad) == ()
     assert sim.drops.as_dict() == {"unknown robot": 1, "invalid": 1}
+
+
+def laid_out(batch: CommandBatch) -> LaidOutCommands:
+    values = np.array([batch.v, batch.w], dtype=np.float64).T.copy().reshape(-1, 2)
+    return LaidOutCommands(batch.tick, batch.robots, values, np.array(batch.task, dtype=np.int64))
+
+
+def test_a_batch_carried_laid_out_applies_what_its_bytes_apply():
+    rng = np.random.default_rng(11)
+    carried, read = engine(), engine()
+    for step in range(400):
+        if step % 50 == 0:
+            carried.step()
+            read.step()
+        batch = random_batch(rng, carried.names)
+        batch = CommandBatch(  # floats, as a host's arrays hold them
+            batch.tick,
+            batch.robots,
+            tuple(map(float, batch.v)),
+            tuple(map(float, batch.w)),
+            batch.task,
+        )
+        commands = laid_out(batch)
+        check_carried(batch.encode(), commands)
+        assert carried.laid_out_commands(commands) == read.command_batch(batch.encode())
+        assert arrays(carried) == arrays(read)
+    assert carried.actuator.any()
+
+
+def test_a_carried_batch_of_an_unknown_robot_goes_the_slow_way_and_is_dropped():
+    sim = driver()
+    names = sim.engine.names
+    before = arrays(sim.engine)
+    ghost = laid_out(CommandBatch(sim.engine.tick, ("ghost",), (0.1,), (0.2,), (1,)))
+    assert sim.engine.laid_out_commands(ghost) is None and arrays(sim.engine) == before
+    both = laid_out(
+        CommandBatch(sim.engine.tick, (names[1], "ghost"), (0.1, 0.3), (0.2, 0.0), (1, 0))
+    )
+    item = Inbound("batch", KEYS.cmd_batch("h"), b"", True, both)
+    assert sim._handle(item) == (names[1],)
+    assert sim.drops.as_dict() == {"unknown robot": 1}
+    assert sim.engine.actuator[1] and sim.engine.target[1].tolist() == [0.1, 0.2]
+    good = laid_out(CommandBatch(sim.engine.tick, names[:2], (0.4, 0.3), (0.0, 0.1), (-1, 0)))
+    assert sim._handle(Inbound("batch", KEYS.cmd_batch("h"), b"", True, good)) == names[:2]
+
+
+def test_a_carried_batch_is_checked_against_its_bytes():
+    batch = CommandBatch(7, ("r0", "r1"), (0.1, 0.2), (0.0, -0.1), (-1, 1))
+    right = laid_out(batch)
+    check_carried(batch.encode(), right)
+    wrongs = [
+        right._replace(tick=8),
+        right._replace(robots=("r1", "r0")),
+        right._replace(values=right.values[:, ::-1].copy()),
+        right._replace(values=np.asfortranarray(right.values)),
+        right._replace(values=right.values.astype(np.float32)),
+        right._replace(tasks=right.tasks.astype(np.int32)),
+        right._replace(tasks=np.array([-1, 0])),
+    ]
+    for wrong in wrongs:
+        with pytest.raises(CarriedMismatch):
+            check_carried(batch.encode(), wrong)
