@@ -463,24 +463,18 @@ class Engine:
         :meth:`set_actuator` and :meth:`command` apply its entries in its order: (the tick
         it answers, its robots' rows); None if the pass does not read it
         (:mod:`simulator.command_batches`), and then nothing is applied."""
-        m = self.model
-        read = self._command_reader.apply(
-            payload, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
-        )
-        if read is None:
-            return None
-        tick, rows, set_actuators = read
-        if set_actuators:
-            self._observation = None
-        return tick, rows
+        return self._applied(self._command_reader.apply, payload)
 
     def laid_out_commands(self, commands: LaidOutCommands) -> tuple[int, list[int]] | None:
         """:meth:`command_batch` of a batch carried in process with its numbers in arrays
         (swarm.carried.LaidOutCommands); None if it names a robot not in this world, and
         then nothing is applied."""
+        return self._applied(self._command_reader.apply_laid_out, commands)
+
+    def _applied(self, apply: Any, batch: Any) -> tuple[int, list[int]] | None:
         m = self.model
-        read = self._command_reader.apply_laid_out(
-            commands, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
+        read = apply(
+            batch, self.target, self.last_command, self.actuator, self.time, (m.max_v, m.max_w)
         )
         if read is None:
             return None
