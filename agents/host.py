@@ -46,7 +46,6 @@ from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import LaidOutBatch, LaidOutCommands
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
-from swarm.frame_layout import TICK
 from swarm.inbox import Inbound, Inbox
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
@@ -520,6 +519,8 @@ class AgentHost(StopOnSignal):
             return
         if exchanges and len(exchanges) != len(cores):
             return  # a host's agents are all of one mode
+        if len({x.period_ticks for x, _ in exchanges}) > 1:
+            return  # one configuration's: never
         self._exchanges = exchanges
         n = len(cores)
         sonars = [c.sonars for c in cores if c is not None]
@@ -535,16 +536,21 @@ class AgentHost(StopOnSignal):
         self._gains = first._gains
         self._full, self._timeout = first._full, first._timeout
         self._ticks_per_second = first.ticks_per_second
-        self._answer = np.zeros((n, 6))  # hosted_tick's: status, state, v, w, x, y
-        self._tasks = np.zeros(n, dtype=np.int64)
+        self._answer = np.zeros((n, 4))  # hosted_tick's: status, state, x, y
+        exchanges = [exchange for exchange, _ in self._exchanges]
+        # The ticks at which an agent asks its peers (none without the exchange).
+        self._ask_period = exchanges[0].period_ticks if exchanges else 0
+        self._ask_phases = np.array([x.phase for x in exchanges], dtype=np.int64)
         self._frames_at = np.zeros((n, 2), dtype=np.int64)  # start, size in out
         self._deciders = np.zeros(n, dtype=np.int64)
         self._names = tuple(self.options.robots)
         self._batched = True
         none = np.zeros((0, 5), dtype=np.int64)  # compiled or loaded now, not at a tick
-        self._hosted_tick(np.zeros(1), none)
+        self._hosted_tick(np.zeros(1), none, np.zeros((n, 2)), np.zeros(n, dtype=np.int64))
 
-    def _hosted_tick(self, out: np.ndarray, matches: np.ndarray) -> tuple[float, int]:
+    def _hosted_tick(
+        self, out: np.ndarray, matches: np.ndarray, commands: np.ndarray, tasks: np.ndarray
+    ) -> tuple[float, int]:
         return hosted_tick(
             out,
             matches,
@@ -555,8 +561,11 @@ class AgentHost(StopOnSignal):
             self._gains,
             self._full,
             self._timeout,
+            self._ask_period,
+            self._ask_phases,
             self._answer,
-            self._tasks,
+            commands,
+            tasks,
             self._frames_at,
             self._deciders,
         )
@@ -572,11 +581,14 @@ class AgentHost(StopOnSignal):
         assert self._batch_tick is not None and self.cmd_batch is not None
         out, matches = self._batch_tick
         self._batch_tick = None
-        answer, tasks = self._answer, self._tasks
-        if self._exchanges and self._exchange_due(out, matches):
+        answer = self._answer
+        if self._exchanges and self._exchange_holds():
             self._take_views((out, matches))
             return
-        tick, deciding = self._hosted_tick(out, matches)
+        # New at every tick: in process they go to the simulator as they are.
+        n = len(answer)
+        commands, tasks = np.empty((n, 2)), np.empty(n, dtype=np.int64)
+        tick, deciding = self._hosted_tick(out, matches, commands, tasks)
         if tick < 0:
             self._take_views((out, matches))
             return
@@ -599,47 +611,31 @@ class AgentHost(StopOnSignal):
                 reports.append((agent, core.report(frame)))
                 continue
             decided = core.conclude(frame, status, int(answer[i, 1]), 0.0, 0.0, False)
-            answer[i, 2], answer[i, 3] = decided.velocity.v, decided.velocity.w
+            commands[i, 0], commands[i, 1] = decided.velocity.v, decided.velocity.w
             tasks[i] = -1 if decided.task is None else int(decided.task.on)
             if decided.telemetry is not None:
                 reports.append((agent, decided.telemetry))
-        rows = answer.tolist()
         if self._exchanges:
             at = int(tick)
-            for (exchange, core), row in zip(self._exchanges, rows):
-                exchange.share_at(core, at, row[4], row[5])
+            for (exchange, core), row in zip(self._exchanges, answer.tolist()):
+                exchange.share_at(core, at, row[2], row[3])
+        laid_out = LaidOutCommands(int(tick), self._names, commands, tasks)
         if self.cmd_batch.carries:  # in process: the numbers as they are (swarm.carried)
-            commands = LaidOutCommands(int(tick), self._names, answer[:, 2:4].copy(), tasks.copy())
-            self.cmd_batch.put_carried(commands, commands.encode)
-            self.last_batch = (commands.tick, commands)
+            self.cmd_batch.put_carried(laid_out, laid_out.encode)
+            self.last_batch = (laid_out.tick, laid_out)
         else:
-            batch = CommandBatch(
-                int(tick),
-                self._names,
-                tuple([row[2] for row in rows]),
-                tuple([row[3] for row in rows]),
-                tuple(tasks.tolist()),
-            )
-            payload = batch.encode()
+            payload = laid_out.encode()
             self.cmd_batch.put(payload)
-            self.last_batch = (batch.tick, payload)
+            self.last_batch = (laid_out.tick, payload)
         for agent, telemetry in reports:
             telemetry.dropped = self.drops.total
             agent.telemetry.put_carried(telemetry, telemetry.encode)
 
-    def _exchange_due(self, out: np.ndarray, matches: np.ndarray) -> bool:
-        """Whether an agent's exchange acts at the batch's tick (it fuses an offer left
-        during the last tick, or it asks: at its phase, or after a death), which its
-        hooks do agent by agent."""
-        if len(matches) == 0:
-            return True
-        tick = out[matches[0, 1] + TICK].item()
-        for exchange, _ in self._exchanges:
-            if exchange.pending or exchange.death_pending:
-                return True
-            if tick % exchange.period_ticks == exchange.phase:
-                return True
-        return False
+    def _exchange_holds(self) -> bool:
+        """Whether an agent's exchange acts at this tick whatever it is (it fuses an
+        offer left during the last tick, or asks after a death), which its hooks do agent
+        by agent; the ticks of its phase, when it asks too, are hosted_tick's to see."""
+        return any(exchange.pending or exchange.death_pending for exchange, _ in self._exchanges)
 
     def _take_views(self, read: tuple[np.ndarray, np.ndarray]) -> None:
         """Each agent takes its frame of a batch read by BatchReader.read_all as alone."""

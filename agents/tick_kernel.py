@@ -111,7 +111,10 @@ def hosted_tick(
     gains: np.ndarray,
     full_level: float,
     timeout: float,
+    ask_period: int,
+    ask_phases: np.ndarray,
     answer: np.ndarray,
+    commands: np.ndarray,
     tasks: np.ndarray,
     frames: np.ndarray,
     deciders: np.ndarray,
@@ -121,11 +124,15 @@ def hosted_tick(
     frame, its agent's index, its start in ``out`` and its size. Agent ``i`` keeps its
     hot state in ``table[i]``, its sonars' directions in the first ``sonar_counts[i]`` of
     ``sonar_cos[i]`` and ``sonar_sin[i]``; its answer goes to ``answer[i]`` (status,
-    state, v, w, and the frame's x and y, which the exchange shares) and ``tasks[i]``
-    (the task code of a command batch: NO_TASK, 0 or 1). A status other than RUNNING
-    leaves the rest to the agent's Python (its decision), the actuator too: its index
-    goes to ``deciders``, in the agents' order. Each agent's frame's start and size in
-    ``out`` go to ``frames[i]``.
+    state, and the frame's x and y, which the exchange shares), ``commands[i]`` (v, w)
+    and ``tasks[i]`` (the task code of a command batch: NO_TASK, 0 or 1). A status other
+    than RUNNING leaves the rest to the agent's Python (its decision), the actuator too:
+    its index goes to ``deciders``, in the agents' order. Each agent's frame's start and
+    size in ``out`` go to ``frames[i]``.
+
+    With the knowledge exchange (``ask_period`` > 0), a tick at which an agent asks its
+    peers (the tick modulo ``ask_period`` is one of ``ask_phases``) is not answered here:
+    the exchange's hooks run agent by agent.
 
     Only a plain tick is answered here: a frame for every agent, of the same tick, after
     the agent's last, with the sonars of its geometry and no death. Otherwise nothing is
@@ -144,6 +151,11 @@ def hosted_tick(
     tick = out[matches[0, 1] + TICK]
     if tick < 0.0:
         return -1.0, 0
+    if ask_period > 0:
+        phase = tick % ask_period
+        for k in range(ask_phases.shape[0]):
+            if phase == ask_phases[k]:
+                return -1.0, 0
     for r in range(n):
         i, start = matches[r, 0], matches[r, 1]
         if out[start + TICK] != tick or not tick > table[i, LAST_TICK]:
@@ -168,10 +180,10 @@ def hosted_tick(
         hot[LAST_TICK] = tick
         answer[i, 0] = status
         answer[i, 1] = state
-        answer[i, 2] = v
-        answer[i, 3] = w
-        answer[i, 4] = out[start + X]
-        answer[i, 5] = out[start + Y]
+        answer[i, 2] = out[start + X]
+        answer[i, 3] = out[start + Y]
+        commands[i, 0] = v
+        commands[i, 1] = w
         tasks[i] = NO_TASK
         frames[i, 0] = start
         frames[i, 1] = size

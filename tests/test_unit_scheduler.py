@@ -25,8 +25,8 @@ def test_in_process_ticks_run_in_the_simulators_thread(tmp_path, monkeypatch, pe
         threads.append(threading.current_thread().name)
         return on_view(self, frame)
 
-    def recording_all(self, out, matches):  # a batched tick: every agent's at once
-        tick, deciding = hosted_tick(self, out, matches)
+    def recording_all(self, *args):  # a batched tick: every agent's at once
+        tick, deciding = hosted_tick(self, *args)
         if tick >= 0:
             threads.extend([threading.current_thread().name] * len(self.agents))
         return tick, deciding
