@@ -20,6 +20,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
+from operator import attrgetter
 from pathlib import Path
 from typing import Any
 
@@ -108,6 +109,9 @@ class _RobotFace:
             pub.undeclare()
 
 
+_MATCHING = attrgetter("matching")
+
+
 class SimDriver(StopOnSignal):
     """Runs one world on a Zenoh session until its duration is reached or it is stopped."""
 
@@ -134,6 +138,19 @@ class SimDriver(StopOnSignal):
         self._tick_frames: list[bytes] | None = None  # this tick's, if split out
         # The rows a host's last batch answered for, and their names (_on_batch).
         self._answered: tuple[list[int], tuple[str, ...]] = ([], ())
+        self.faces = []
+
+    @property
+    def faces(self) -> list[_RobotFace]:
+        """Each robot's publishers (and subscriptions), once declared."""
+        return self._faces
+
+    @faces.setter
+    def faces(self, faces: list[_RobotFace]) -> None:
+        self._faces = faces
+        # Looked at every tick: who takes a robot's frames, or a driver-style stream.
+        self._senses = [face.sense for face in faces]
+        self._streams = [pub for face in faces for pub in face.streams.values()]
 
     def _make_engine(self) -> Engine:
         """A new world, or the one saved in the checkpoint (CheckpointError if it is bad:
@@ -438,8 +455,8 @@ class SimDriver(StopOnSignal):
         # The sense batch goes with all of them (LaidOutBatch), and its bytes are made
         # only for a subscriber that reads them.
         exact = e.tick < EXACT
-        carry = bool(self.faces) and self.faces[0].sense.carries and exact
-        carry = carry and any(face.sense.matching for face in self.faces)
+        per_robot = any(map(_MATCHING, self._senses))  # someone takes a robot's own frames
+        carry = per_robot and self.faces[0].sense.carries and exact
         batched = self.batch_pub.matching
         carry_batch = batched and self.batch_pub.carries and exact
         frames: list[bytes] | None = None  # split out only for whoever takes them one by one
@@ -450,7 +467,7 @@ class SimDriver(StopOnSignal):
                     face.sense.put_with(frame, layout)
         else:
             e.frames_and_layouts(carry_batch, split=False)
-            if any(face.sense.matching for face in self.faces):
+            if per_robot:
                 frames = e.last_frames()
                 for face, frame in zip(self.faces, frames):
                     if face.sense.matching:
@@ -473,6 +490,8 @@ class SimDriver(StopOnSignal):
             self.health_pub.put(health.encode())
         if status_due:
             self._publish_status()
+        if not any(map(_MATCHING, self._streams)):
+            return  # most ticks: nobody takes the driver-style streams
         for i, face in enumerate(self.faces):
             streams = face.streams
             if streams["odom"].matching:
