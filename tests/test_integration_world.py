@@ -101,7 +101,10 @@ def test_bad_samples_are_dropped_and_counted_never_fatal(procs):
         obs.wait_for(obs.ended, "the end of the world")
         dropped = obs.world_states[-1].info["dropped"]
         assert dropped.get("invalid", 0) >= 2 * len(garbage)
-        assert dropped.get("unknown robot", 0) == 1
+        # The ghost's one command, once; or twice when it came as the simulator chose its
+        # inbox's channel before the first tick, when the new subscription and the old one
+        # both deliver for a moment (SimDriver._choose_channel).
+        assert dropped.get("unknown robot", 0) in (1, 2)
         assert procs.wait("sim") == 0
         assert procs.wait("r0") == 0
         assert "dropped sample on" in procs.log("r0")
