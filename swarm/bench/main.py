@@ -272,7 +272,8 @@ def run_bench(plan: BenchPlan, say: Callable[[str], None] = print) -> dict[str, 
             add(f"run-{robots}-{layout}", figure, base if robots == 3 else None)
     for robots in plan.engine_robots:
         world = scaled_world(robots)
-        ticks = max(20, 3000 // robots)
+        # At least 60 ticks: with 20, the 1000-robot figure ranged over half its median.
+        ticks = max(60, 3000 // robots)
         figure = _repeat(
             Figure(f"engine alone, {robots} robots"),
             r,
