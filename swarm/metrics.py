@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import math
-import operator
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,7 +43,8 @@ METRIC_COLUMNS = (
     "exchanges",
     "commanded",
 )
-_METRIC_ROW = operator.itemgetter(*METRIC_COLUMNS)
+# What the csv module quotes in a field (its default dialect): such a row goes through it.
+_NEEDS_QUOTES = re.compile(r'[,"\r\n]')
 
 
 @dataclass
@@ -57,6 +58,26 @@ class RobotRecord:
     final_telemetry: Telemetry | None = None
 
 
+class _CsvLines:
+    """Rows as csv.writer writes them (its default dialect: the str of each field, a
+    comma between, CRLF), made by joining the fields, which is twice as fast as the csv
+    module; a row with a field that needs quotes goes through the module."""
+
+    def __init__(self) -> None:
+        self._writer = csv.writer(self)
+        self._line = ""
+
+    def write(self, line: str) -> None:  # the csv module's output, one row at a time
+        self._line = line
+
+    def line(self, row: tuple) -> str:
+        for value in row:
+            if type(value) is str and _NEEDS_QUOTES.search(value):
+                self._writer.writerow(row)
+                return self._line
+        return ",".join(map(str, row)) + "\r\n"
+
+
 class Metrics:
     """Collects a run's samples; the same seed in lockstep collects the same numbers."""
 
@@ -67,7 +88,7 @@ class Metrics:
         self.csv_path = csv_path
         self.rows_written = 0
         self._csv: Any = None
-        self._writer: Any = None
+        self._lines = _CsvLines()
         self._written_upto = -1  # tick
         self._kept: list[dict[str, Any]] = []  # rows, when there is no file to write
         self._closed = False
@@ -152,18 +173,18 @@ class Metrics:
         with self.csv_path.open(newline="") as fh:
             return list(csv.DictReader(fh))
 
-    def _emit(self, rows: list[dict[str, Any]], header_only: bool = False) -> None:
+    def _emit(self, rows: list[tuple], header_only: bool = False) -> None:
+        """Write rows of METRIC_COLUMNS' fields (or keep them, as dicts, without a file)."""
         if self.csv_path is None:
-            self._kept += rows
+            self._kept += [dict(zip(METRIC_COLUMNS, row)) for row in rows]
             return
         if not rows and not header_only:
             return
         if self._csv is None:
             self._csv = self.csv_path.open("w", newline="")
-            self._writer = csv.writer(self._csv)
-            self._writer.writerow(METRIC_COLUMNS)
-        # The same bytes as csv.DictWriter, without its per-row check of the keys.
-        self._writer.writerows(map(_METRIC_ROW, rows))
+            csv.writer(self._csv).writerow(METRIC_COLUMNS)
+        line = self._lines.line
+        self._csv.write("".join([line(row) for row in rows]))
         self._csv.flush()
         self.rows_written += len(rows)
 
@@ -172,10 +193,10 @@ class Metrics:
         ticks = [t for r in self.robots.values() for t in r.status if t % per_second == 0]
         return max(ticks, default=-1)
 
-    def _rows(self, upto: int | None, last: int | None) -> list[dict[str, Any]]:
-        """The rows of the seconds up to tick ``upto`` (None: all), taken out of memory;
-        ``last`` is the end of the world's tick, whose telemetry may be the agent's final
-        sample."""
+    def _rows(self, upto: int | None, last: int | None) -> list[tuple]:
+        """The rows of the seconds up to tick ``upto`` (None: all), taken out of memory,
+        each the fields of METRIC_COLUMNS in their order; ``last`` is the end of the
+        world's tick, whose telemetry may be the agent's final sample."""
         per_second = round(1 / self.dt)
         ticks = sorted(
             {
@@ -198,28 +219,28 @@ class Metrics:
                     # simulator's token went before its "ended" arrived, with its last frame.
                     tel = rec.final_telemetry if rec.final_telemetry.final else None
                 out.append(
-                    {
-                        "time": round(st.time, 6),
-                        "robot": name,
-                        "level_R": st.levels[0],
-                        "level_B": st.levels[1],
-                        "threshold_R": tel.thresholds[0] if tel else "",
-                        "threshold_B": tel.thresholds[1] if tel else "",
-                        "state": tel.state if tel else "",
-                        "action": tel.action if tel else "",
-                        "lifetime": round(st.lifetime, 6),
-                        "performance": round(st.task_points, 6),
-                        "total_task_points": round(st.total_task_points, 6),
-                        "deaths": st.deaths,
-                        "x": st.x,
-                        "y": st.y,
-                        "yaw": st.yaw,
-                        "expert": tel.expert if tel else "",
-                        "epsilon": tel.epsilon if tel else "",
-                        "q_updates": tel.updates if tel else "",
-                        "exchanges": tel.exchanges if tel else "",
-                        "commanded": int(st.commanded),
-                    }
+                    (  # METRIC_COLUMNS
+                        round(st.time, 6),
+                        name,
+                        st.levels[0],
+                        st.levels[1],
+                        tel.thresholds[0] if tel else "",
+                        tel.thresholds[1] if tel else "",
+                        tel.state if tel else "",
+                        tel.action if tel else "",
+                        round(st.lifetime, 6),
+                        round(st.task_points, 6),
+                        round(st.total_task_points, 6),
+                        st.deaths,
+                        st.x,
+                        st.y,
+                        st.yaw,
+                        tel.expert if tel else "",
+                        tel.epsilon if tel else "",
+                        tel.updates if tel else "",
+                        tel.exchanges if tel else "",
+                        int(st.commanded),
+                    )
                 )
         for rec in self.robots.values():  # what is written (or too late to be) goes
             for table in (rec.status, rec.telemetry):

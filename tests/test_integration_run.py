@@ -270,9 +270,10 @@ def test_many_robots_share_hosts_by_default(robots, cores, expected):
     assert default_agents_per_process(robots, cores) == expected
 
 
-def test_in_process_one_host_takes_every_robot_without_batches():
+def test_in_process_one_host_takes_every_robot_in_laid_out_batches():
     """In process a host is a pass of the tick, not a process: by default one host takes
-    every robot, on the per-robot keys (batches would only cost the in-memory bus)."""
+    every robot, in batches that go as arrays (swarm.carried: the in-memory bus carries
+    no bytes for them), which lets it answer a tick in one compiled call."""
     from swarm.cli import inproc_parts
     from swarm.config import load_config
     from swarm.run import default_agents_per_process, default_hosting
@@ -280,9 +281,11 @@ def test_in_process_one_host_takes_every_robot_without_batches():
     assert default_hosting(30, "inproc") == 30
     assert default_hosting(30, "zenoh") == default_agents_per_process(30)
     parts = inproc_parts(load_config("paper"), "rl", 1, "hosting", 10.0, None)
-    host = parts.host(("r0", "r1", "r2"))
-    assert host.options.robots == ("r0", "r1", "r2")
-    assert host.options.batch is False
+    for robots in (("r0", "r1", "r2"), ("r0",)):
+        host = parts.host(robots)
+        assert host.options.robots == robots
+        assert host.options.batch is True
+        assert host.inbox.takes_carried("batch")
 
 
 def _role(pid: int) -> str:
