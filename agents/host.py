@@ -391,6 +391,9 @@ class AgentHost(StopOnSignal):
         those with frames if the others' have not come for INCOMPLETE_TICK_S."""
         if self.stop_requested or self.ended:
             return []
+        if not self._any_pending:  # most ticks of a batched host: answered in its one call
+            self._waiting_since = None
+            return []
         pending = [a for a in self.agents.values() if a.pending is not None]
         if not pending or len(pending) == len(self.agents):
             self._waiting_since = None
@@ -597,7 +600,7 @@ class AgentHost(StopOnSignal):
         self._waiting_since = None
         reports = []
         frames_at = self._frames_at
-        deciders = self._deciders[:deciding].tolist()
+        deciders = self._deciders[:deciding].tolist() if deciding else []
         second = tick % self._ticks_per_second == 0  # every agent reports
         robots = self.options.robots
         for i in range(len(robots)) if second else deciders:  # Python's part
