@@ -107,8 +107,13 @@ def test_a_killed_simulator_resumes_its_world_and_the_agents_carry_on(procs, tmp
         obs.wait_for(lambda: not obs.sim_alive, "the simulator's token to go")
         header = json.loads(world_file.read_bytes().split(b"\n", 1)[0])
         assert header["tick"] >= 900 and header["tick"] % 300 == 0
-        # The agents stay up and wait.
+        # The agents stay up and wait, and say so once the simulator has been gone a while
+        # (SIM_GONE_GRACE_S); a simulator started again before that would come back first.
         assert all(procs.procs[r].poll() is None for r in ("r0", "r1"))
+        obs.wait_for(
+            lambda: all("waits for it to come back" in procs.log(r) for r in ("r0", "r1")),
+            "the agents' word that they wait",
+        )
         obs.status.clear()
         procs.start("sim-again", *sim)
         obs.wait_for(lambda: obs.sim_alive, "a simulator again")
@@ -117,8 +122,6 @@ def test_a_killed_simulator_resumes_its_world_and_the_agents_carry_on(procs, tmp
         assert "resumed the world from" in procs.log("sim-again")
         obs.wait_for(lambda: obs.sim_time("r0") >= header["tick"] / 10 + 20, "the world to go on")
         assert all(s.commanded for r in ("r0", "r1") for s in obs.status[r][-3:])
-        for r in ("r0", "r1"):
-            assert "waits for it to come back" in procs.log(r)
         obs.wait_for(obs.ended, "the end of the world", timeout=180)
         assert obs.world_states[-1].time == 400.0
         for name in ("sim-again", "r0", "r1"):

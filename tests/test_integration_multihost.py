@@ -248,11 +248,13 @@ def test_agents_behind_a_router_outlive_a_dead_simulator_and_carry_on_with_the_n
         procs.wait("sim")
         obs.wait_for(lambda: not obs.sim_alive, "the simulator's token to go")
         assert procs.procs["r0"].poll() is None  # still there
+        # It says it waits once the simulator has been gone a while (SIM_GONE_GRACE_S); a
+        # new simulator started before that would come back before it could say so.
+        obs.wait_for(lambda: "waits for it to come back" in procs.log("r0"), "the agent's word")
         obs.status.clear()
         procs.start("sim-again", "sim", *client, "--duration", "20")
         obs.wait_for(obs.ended, "the new simulator's world to end")
         assert any(s.commanded for s in obs.status["r0"])
         assert procs.wait("r0", timeout=30) == 0 and procs.wait("sim-again") == 0
-        assert "waits for it to come back" in procs.log("r0")
     finally:
         obs.close()
