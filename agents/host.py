@@ -540,10 +540,9 @@ class AgentHost(StopOnSignal):
         self._full, self._timeout = first._full, first._timeout
         self._ticks_per_second = first.ticks_per_second
         self._answer = np.zeros((n, 4))  # hosted_tick's: status, state, x, y
-        exchanges = [exchange for exchange, _ in self._exchanges]
         # The ticks at which an agent asks its peers (none without the exchange).
-        self._ask_period = exchanges[0].period_ticks if exchanges else 0
-        self._ask_phases = np.array([x.phase for x in exchanges], dtype=np.int64)
+        self._ask_period = exchanges[0][0].period_ticks if exchanges else 0
+        self._ask_phases = np.array([x.phase for x, _ in exchanges], dtype=np.int64)
         self._frames_at = np.zeros((n, 2), dtype=np.int64)  # start, size in out
         self._deciders = np.zeros(n, dtype=np.int64)
         self._names = tuple(self.options.robots)
