@@ -229,9 +229,15 @@ class RelayObserver(Observer):
         """The relay always watches every robot's odometry."""
 
     def close(self) -> None:
+        """Stop the relay, then take in every sample it printed: the exchange events are
+        recorded as they are read, the rest only when taken, so a check made after the
+        world's end would otherwise see events whose odometry is still queued."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
         self.proc.wait(timeout=15)
+        self.reader.join(timeout=15)
+        while self._take(0):
+            pass
 
 
 def relay(endpoint: str, world_id: str, name: str) -> int:
