@@ -522,7 +522,7 @@ class SimDriver(StopOnSignal):
         """Every robot's status, on its own key and in one batch, to whoever subscribes;
         ``final``: at the end of the world, asking the transport who does, now."""
         e = self.engine
-        decoded = tuple([e.status(i) for i in range(len(self.faces))])
+        decoded = e.statuses()
         encoded: list[tuple[bytes, ...]] = []  # made once, if anybody needs the bytes
 
         def statuses() -> tuple[bytes, ...]:

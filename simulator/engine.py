@@ -808,20 +808,32 @@ class Engine:
         return self._frame_buffer.batch(self._batch_layout)
 
     def status(self, i: int) -> RobotStatus:
-        life = self.lives[i]
-        commanded = (self.time - self.last_command[i]) <= self.model.watchdog_s + 1e-9
-        return RobotStatus(
-            self.time,
-            True,
-            life.lifetime,
-            life.points,
-            life.deaths,
-            life.total_points,
-            float(self.pos[i, 0]),
-            float(self.pos[i, 1]),
-            _wrap(float(self.yaw[i])),
-            tuple(self.resources.levels[i].tolist()),
-            bool(commanded),
+        return self.statuses()[i]
+
+    def statuses(self) -> tuple[RobotStatus, ...]:
+        """Every robot's :meth:`status`, the same numbers, each array read in one call."""
+        time, watchdog = self.time, self.model.watchdog_s + 1e-9
+        levels, pos, yaw = self.resources.levels.tolist(), self.pos.tolist(), self.yaw.tolist()
+        rows = zip(
+            self.lives, self.life_counts.tolist(), levels, pos, yaw, self.last_command.tolist()
+        )
+        return tuple(
+            [
+                RobotStatus(
+                    time,
+                    True,
+                    count[LIFE_STEPS] * life.dt,
+                    count[WORK_STEPS] * life.points_per_step,
+                    count[DEATHS],
+                    count[TOTAL_WORK_STEPS] * life.points_per_step,
+                    xy[0],
+                    xy[1],
+                    _wrap(angle),
+                    tuple(level),
+                    time - last <= watchdog,
+                )
+                for life, count, level, xy, angle, last in rows
+            ]
         )
 
     def sonar_geometry(self) -> SonarGeometry:

@@ -77,3 +77,25 @@ def test_a_checkpoint_of_lives_that_kept_their_own_counts_is_read():
     assert restored.life_counts.tolist() == expected.tolist()
     restored.step()
     assert [life.life_steps for life in restored.lives] == restored.life_counts[:, 0].tolist()
+
+
+def test_every_status_is_read_from_the_lives_and_the_arrays():
+    """Engine.statuses reads each array once; the numbers are each robot's own, as its
+    Life and the engine's arrays give them, with the Python types of a message."""
+    engine = stepped(600)
+    engine.last_command[2] = engine.time - 5.0  # one robot left uncommanded
+    # Nobody reached the task area: a distinct count in every cell.
+    engine.life_counts[:] = np.arange(1, engine.life_counts.size + 1).reshape(3, -1) * 7
+    for i, status in enumerate(engine.statuses()):
+        life = engine.lives[i]
+        assert (status.lifetime, status.task_points) == (life.lifetime, life.points)
+        assert (status.deaths, status.total_task_points) == (life.deaths, life.total_points)
+        assert (status.x, status.y) == (float(engine.pos[i, 0]), float(engine.pos[i, 1]))
+        assert -np.pi <= status.yaw < np.pi
+        assert np.isclose(np.cos(status.yaw), np.cos(engine.yaw[i]))
+        assert status.levels == tuple(float(v) for v in engine.resources.levels[i])
+        assert status.commanded is (i != 2)
+        assert status.time == engine.time and status.alive is True
+        fields = (status.lifetime, status.x, status.yaw, *status.levels)
+        assert all(type(value) is float for value in fields) and type(status.deaths) is int
+        assert status == engine.status(i)
