@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import logging
 import math
+import operator
 from typing import Any
 
 import numpy as np
@@ -32,6 +33,7 @@ from simulator.step_kernels import DEATHS, LIFE_COLUMNS, LIFE_STEPS, TOTAL_WORK_
 from simulator.world import Arena
 from swarm.carried import LaidOutCommands
 from swarm.config import RESOURCE_TYPES, WorldConfig
+from swarm.jit import entry_point
 from swarm.messages import (
     Fiducial,
     Fiducials,
@@ -202,6 +204,8 @@ class Engine:
         self._observation: tuple[int, dict[str, Any], dict[str, list] | None] | None = None
         self._frame_layout = self._make_frame_layout()
         self._frame_buffer = frames.FrameBuffer(n)
+        self._sense: frames.SenseCall | None = None
+        self._stepping: tuple | None = None  # made by _step_call
         self._sensing = (RAYS_PER_CONE, self._make_sensing())
         self._command_reader = CommandBatchReader(self.names)
         self._batch_layout = frames.BatchLayout(self.names)
@@ -223,6 +227,8 @@ class Engine:
         state.pop("_frame_layout")
         state.pop("_frame_buffer")
         state.pop("_sensing")
+        state.pop("_sense", None)  # compiled functions' addresses
+        state.pop("_stepping", None)
         state.pop("_command_reader")
         state.pop("_batch_layout")
         state["_observation"] = None
@@ -239,6 +245,7 @@ class Engine:
         engine._frame_layout = engine._make_frame_layout()
         engine._frame_buffer = frames.FrameBuffer(len(engine.names))
         engine._sensing = (RAYS_PER_CONE, engine._make_sensing())
+        engine._sense = engine._stepping = None
         engine._command_reader = CommandBatchReader(engine.names)
         engine._batch_layout = frames.BatchLayout(engine.names)
         load_kernels()
@@ -510,30 +517,36 @@ class Engine:
 
     def _step_bodies_natively(self) -> None:
         """:meth:`_step_bodies` in one compiled call, with the same numbers."""
-        native, m, dt = self._native, self.model, self.cfg.dt
+        head, tail, run = self._step_call()
+        if not run(*head, float(self.time), *tail):
+            raise RuntimeError("a batch pass over the space did not give one row per body")
+
+    def _step_call(self) -> tuple[tuple, tuple, Any]:
+        """step_kernels.step_bodies' arguments before and after the time, and the
+        compiled function of their types, called directly (swarm.jit.entry_point): made
+        again whenever one of the objects they are made of is another."""
+        native = self._native
         assert native is not None
-        whole = step_kernels.step_bodies(
-            native.functions,
-            native.space,
-            native.tables,
-            native.rows,
-            native.headers,
+        objects = (native, self._body_rows, self._control_rows, self._joint_handles)
+        objects += (self._traction_forces, self.motor, self.target, self.last_command)
+        objects += (self.holding, self.yaw, self.pos)
+        made = self._stepping
+        if made is not None and all(map(operator.is_, made[0], objects)):
+            return made[1]
+        m, dt = self.model, self.cfg.dt
+        head = (native.functions, native.space, native.tables, native.rows, native.headers)
+        head += (
             (self._body_rows, self._control_rows),
             self._joint_handles,
             self._traction_forces,
-            self.model.width / 2,
+            m.width / 2,
             (self.motor, self.target, self.last_command, self.holding),
-            self.time,
-            m.watchdog_s + 1e-9,
-            m.accel_v * dt,
-            m.accel_w * dt,
-            SUBSTEPS,
-            dt / SUBSTEPS,
-            self.yaw,
-            self.pos,
         )
-        if not whole:
-            raise RuntimeError("a batch pass over the space did not give one row per body")
+        tail = (m.watchdog_s + 1e-9, m.accel_v * dt, m.accel_w * dt, SUBSTEPS, dt / SUBSTEPS)
+        tail += (self.yaw, self.pos)
+        run = entry_point(step_kernels.step_bodies, (*head, float(self.time), *tail))
+        self._stepping = (objects, (head, tail, run))
+        return head, tail, run
 
     def _step_bodies(self) -> None:
         """The motors, the traction and the substeps of the bodies, through pymunk's API."""
@@ -777,21 +790,45 @@ class Engine:
         """:meth:`encoded_frames`, and with ``layouts`` each frame in the layout of
         :mod:`swarm.frame_layout` as well (what an agent reads the bytes into). Without
         ``split``, none: :meth:`last_frames` and :meth:`last_sense_batch` give them."""
-        cfg = self.cfg
         return frames.sense_and_encode_frames(
-            self._frame_layout,
+            self._sense_call(), self.tick, self.time, self._frame_buffer, layouts, split
+        )
+
+    def _sense_call(self) -> frames.SenseCall:
+        """The frames' compiled call, made again whenever one of the arrays it reads is
+        another object (a checkpoint's, a resource step that could not reuse its own)."""
+        sensing, levels, refilling = (
             self._sensors(),
-            self.tick,
-            self.time,
+            self.resources.levels,
+            self.last_step.refilling,
+        )
+        call = self._sense
+        if call is not None:
+            o = call.objects
+            if (
+                o[0] is sensing
+                and o[1] is self.pos
+                and o[2] is self.yaw
+                and o[3] is self.motor
+                and o[4] is levels
+                and o[5] is refilling
+                and o[6] is self.actuator
+                and o[7] is self.life_counts
+            ):
+                return call
+        cfg = self.cfg
+        readings = (self.motor, levels, refilling, self.actuator)
+        call = self._sense = frames.SenseCall(
+            (sensing, self.pos, self.yaw, *readings, self.life_counts),
+            self._frame_layout,
+            sensing,
             self.pos,
             self.yaw,
-            (self.motor, self.resources.levels, self.last_step.refilling, self.actuator),
+            readings,
             self.life_counts,
             (cfg.dt, cfg.task_area.points_per_s * cfg.dt),  # Life's lifetime and points
-            self._frame_buffer,
-            layouts,
-            split,
         )
+        return call
 
     def last_frames(self) -> list[bytes]:
         """The frames that :meth:`frames_and_layouts` encoded last."""

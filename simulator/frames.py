@@ -13,6 +13,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from functools import partial
+from typing import Any
 
 import msgpack
 import numpy as np
@@ -20,7 +21,7 @@ import numpy as np
 from simulator import kernels, step_kernels
 from swarm import frame_layout as fl
 from swarm.config import RESOURCE_TYPES
-from swarm.jit import compiled
+from swarm.jit import compiled, entry_point
 from swarm.messages import SCHEMA_VERSION, SenseBatch, SenseFrame
 
 _BIG_ENDIAN = sys.byteorder == "big"
@@ -530,26 +531,57 @@ class FrameBuffer:
         return self._batch[:size].tobytes()
 
 
+class SenseCall:
+    """:func:`_sense_and_encode` for one world: its arguments made once, but for the tick,
+    the time and the buffer's arrays, from the engine's arrays and constants, the same
+    objects at every tick (``objects``, which the engine checks), and the
+    compiled function of their types, called directly (:func:`swarm.jit.entry_point`).
+
+    ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
+    ``readings`` are the motor, levels, refilling and actuator arrays, all C-contiguous;
+    ``counts`` (N, 3) int64 each robot's steps alive, steps worked and deaths, which
+    ``scales`` (dt, points per step) turn into its lifetime and points."""
+
+    def __init__(
+        self,
+        objects: tuple,
+        layout: FrameLayout,
+        sensing: tuple,
+        pos: np.ndarray,
+        yaw: np.ndarray,
+        readings: tuple[np.ndarray, ...],
+        counts: np.ndarray,
+        scales: tuple[float, float],
+    ) -> None:
+        self.objects = objects  # what the arguments were made of
+        self.head = (pos, yaw, *sensing, layout.header, layout.resources, layout.marker_heads)
+        self.head += (layout.marker_starts, layout.robot_head)
+        self.middle = (*readings, counts, *scales, _BIG_ENDIAN)
+        self.marker_codes = layout.marker_codes
+        self._run: Any = None  # the compiled function, found at the first call
+
+    def __call__(
+        self, tick: int, time: float, out: FrameBuffer, layouts: bool
+    ) -> tuple[int, np.ndarray]:
+        views = out.layout_offsets if layouts else out.no_layouts
+        args = (*self.head, int(tick), float(time), *self.middle, out.buf, out.offsets)
+        args += (self.marker_codes, views)
+        run = self._run
+        if run is None:
+            run = self._run = entry_point(_sense_and_encode, args)
+        return run(*args)
+
+
 def sense_and_encode_frames(
-    layout: FrameLayout,
-    sensing: tuple,
+    call: SenseCall,
     tick: int,
     time: float,
-    pos: np.ndarray,
-    yaw: np.ndarray,
-    readings: tuple[np.ndarray, ...],
-    counts: np.ndarray,
-    scales: tuple[float, float],
     out: FrameBuffer,
     layouts: bool = False,
     split: bool = True,
 ) -> tuple[list[bytes], list[np.ndarray]]:
     """Every robot's encoded frame, its sensors read in the same compiled call: the
     frames of :meth:`Engine.sense_arrays`' readings, with one call instead of four.
-    ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
-    ``readings`` are the motor, levels, refilling and actuator arrays, all C-contiguous;
-    ``counts`` (N, 3) int64 each robot's steps alive, steps worked and deaths, which
-    ``scales`` (dt, points per step) turn into its lifetime and points.
 
     With ``layouts``, also each frame in the layout an agent reads it into
     (:mod:`swarm.frame_layout`), for in-process samples to carry; new arrays at every
@@ -558,30 +590,10 @@ def sense_and_encode_frames(
     Without ``split``, the frames stay in ``out`` (:meth:`FrameBuffer.frames`,
     :meth:`FrameBuffer.batch`, and with ``layouts`` :meth:`FrameBuffer.layouts`) and none
     is returned."""
-    size = -1
-    while size < 0:
-        size, flat = _sense_and_encode(
-            pos,
-            yaw,
-            *sensing,
-            layout.header,
-            layout.resources,
-            layout.marker_heads,
-            layout.marker_starts,
-            layout.robot_head,
-            tick,
-            time,
-            *readings,
-            counts,
-            *scales,
-            _BIG_ENDIAN,
-            out.buf,
-            out.offsets,
-            layout.marker_codes,
-            out.layout_offsets if layouts else out.no_layouts,
-        )
-        if size < 0:  # read again into more room: the same, a pure function of the state
-            out.grow(-size)
+    size, flat = call(tick, time, out, layouts)
+    while size < 0:  # read again into more room: the same, a pure function of the state
+        out.grow(-size)
+        size, flat = call(tick, time, out, layouts)
     out.size, out.tick, out.time = size, tick, time
     out.laid_out = flat if layouts else None
     if not split:
@@ -624,9 +636,8 @@ def warm_up() -> None:
     pos, yaw = np.array([[1.0, 1.0], [1.5, 1.2]]), np.zeros(2)
     counts = np.zeros((2, 3), dtype=np.int64)
     out = FrameBuffer(2, 16)  # too small: the call that grows it is compiled too
+    call = SenseCall((sensing,), layout, sensing, pos, yaw, readings, counts, (0.1, 0.1))
     for layouts in (False, True):
-        sense_and_encode_frames(
-            layout, sensing, 0, 0.0, pos, yaw, readings, counts, (0.1, 0.1), out, layouts
-        )
+        sense_and_encode_frames(call, 0, 0.0, out, layouts)
     out.batch(BatchLayout(["r0", "r1"]))
     _warm = True

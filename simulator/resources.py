@@ -8,6 +8,7 @@ import numpy as np
 
 from simulator import step_kernels
 from swarm.config import RESOURCE_TYPES, WorldConfig
+from swarm.jit import entry_point
 
 
 @dataclass
@@ -83,7 +84,7 @@ class ResourceModel:
             same = key[0] is pos and key[1] is actuator and key[2] is into and key[5] == dt
             if same and key[3] is self.levels and key[4] is lives:
                 assert into is not None
-                into.dead = self._dead_rows[: step_kernels.resources(*fast[1])]
+                into.dead = self._dead_rows[: fast[2](*fast[1])]
                 return into
         if self.levels.dtype != np.float64 or not self.levels.flags.c_contiguous:
             self.levels = np.ascontiguousarray(self.levels, dtype=float)
@@ -124,7 +125,9 @@ class ResourceModel:
         )
         step.dead = dead_rows[: step_kernels.resources(*args)]
         if reuse and args[0] is pos and args[1] is actuator and dead_rows is self._dead_rows:
-            self._fast = ((pos, actuator, into, self.levels, lives, dt), args)
+            # ...and the compiled function of their types, called directly (swarm.jit)
+            run = entry_point(step_kernels.resources, args)
+            self._fast = ((pos, actuator, into, self.levels, lives, dt), args, run)
         return step
 
     def restart(self, index: int) -> None:

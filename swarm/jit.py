@@ -60,3 +60,19 @@ def _forget_if_changed(kernel: Any, func: Callable, depends_on: Sequence[ModuleT
     except OSError as exc:
         warnings.warn(f"{stamp}: {exc}", RuntimeWarning, stacklevel=3)
     return True
+
+
+def entry_point(kernel: Any, args: Sequence[Any]) -> Callable[..., Any]:
+    """The compiled function that ``kernel`` runs for arguments of the types of ``args``
+    (compiled, or loaded from the cache, first if need be), to be called directly.
+
+    numba's dispatcher types every argument again at every call to find it: about 25 ns
+    an argument, 0.8 us for the frames' 34. A caller that calls a kernel again and again
+    with arguments of the same types (its own arrays, the same objects from call to
+    call, and scalars it makes itself) may skip that; it must, as the compiled function
+    does not check them. ``kernel`` itself where numba gives no such function."""
+    try:
+        return kernel.compile(tuple(numba.typeof(arg) for arg in args))
+    except Exception as exc:  # numba's internals moved: the dispatcher, at its cost
+        warnings.warn(f"{kernel}: no compiled entry point ({exc})", RuntimeWarning, stacklevel=2)
+        return kernel
