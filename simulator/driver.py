@@ -151,6 +151,17 @@ class SimDriver(StopOnSignal):
         # Looked at every tick: who takes a robot's frames, or a driver-style stream.
         self._senses = [face.sense for face in faces]
         self._streams = [pub for face in faces for pub in face.streams.values()]
+        self._takers_seen = (-1, False, False)  # _takers' count of changes, and its answer
+
+    def _takers(self) -> tuple[bool, bool]:
+        """Whether anybody takes a robot's own frames, and a driver-style stream: looked
+        at again only when some publisher's ``matching`` changed (Bus.matching_changes)."""
+        changes = self.bus.matching_changes[0]  # before the flags (see swarm.bus.Bus)
+        seen = self._takers_seen
+        if seen[0] != changes:
+            seen = (changes, any(map(_MATCHING, self._senses)), any(map(_MATCHING, self._streams)))
+            self._takers_seen = seen
+        return seen[1], seen[2]
 
     def _make_engine(self) -> Engine:
         """A new world, or the one saved in the checkpoint (CheckpointError if it is bad:
@@ -455,7 +466,7 @@ class SimDriver(StopOnSignal):
         # The sense batch goes with all of them (LaidOutBatch), and its bytes are made
         # only for a subscriber that reads them.
         exact = e.tick < EXACT
-        per_robot = any(map(_MATCHING, self._senses))  # someone takes a robot's own frames
+        per_robot = self._takers()[0]
         carry = per_robot and self.faces[0].sense.carries and exact
         batched = self.batch_pub.matching
         carry_batch = batched and self.batch_pub.carries and exact
@@ -490,7 +501,7 @@ class SimDriver(StopOnSignal):
             self.health_pub.put(health.encode())
         if status_due:
             self._publish_status()
-        if not any(map(_MATCHING, self._streams)):
+        if not self._takers()[1]:
             return  # most ticks: nobody takes the driver-style streams
         for i, face in enumerate(self.faces):
             streams = face.streams

@@ -61,6 +61,10 @@ class Publisher(Protocol):
 class Bus(Protocol):
     name: str
     channels: bool  # whether subscribe(channel=True) can make an inbox's channel
+    # One cell: how many times the ``matching`` of one of this bus's publishers changed,
+    # each publisher counting after its flag. A part that looks at many publishers' flags
+    # at every tick looks again only when the count moved.
+    matching_changes: list[int]
 
     def publisher(self, key: str, *, express: bool = False) -> Publisher: ...
 
@@ -102,12 +106,13 @@ class Bus(Protocol):
 
 
 class _ZenohPublisher:
-    def __init__(self, session: zenoh.Session, key: str, express: bool) -> None:
+    def __init__(self, session: zenoh.Session, key: str, express: bool, changes: list[int]) -> None:
         self.key = key
         self._pub = session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
         )
         self.matching = False
+        self._changes = changes
         self.carries = False
         self._listener = self._pub.declare_matching_listener(self._on_match)
         self.put = self._pub.put
@@ -119,11 +124,16 @@ class _ZenohPublisher:
         self._pub.put(encode())
 
     def _on_match(self, status: zenoh.MatchingStatus) -> None:
-        self.matching = status.matching
+        self._set_matching(status.matching)
 
     def refresh(self) -> bool:
-        self.matching = self._pub.matching_status.matching
+        self._set_matching(self._pub.matching_status.matching)
         return self.matching
+
+    def _set_matching(self, matching: bool) -> None:
+        if matching != self.matching:
+            self.matching = matching
+            self._changes[0] += 1  # after the flag: whoever sees the count sees the flag
 
     def undeclare(self) -> None:
         self._listener.undeclare()
@@ -183,13 +193,14 @@ class ZenohBus:
         self.session = session
         self.name = name
         self.channels = True
+        self.matching_changes = [0]
 
     @classmethod
     def open(cls, endpoints: Endpoints, name: str = "zenoh") -> ZenohBus:
         return cls(open_session(endpoints), name)
 
     def publisher(self, key: str, *, express: bool = False) -> Publisher:
-        return _ZenohPublisher(self.session, key, express)
+        return _ZenohPublisher(self.session, key, express, self.matching_changes)
 
     def subscribe(self, pattern: str, inbox: Inbox, tag: str, *, channel: bool = False) -> Entity:
         if channel and not inbox.has_channel:

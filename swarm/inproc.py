@@ -65,6 +65,7 @@ class InprocNetwork:
             log.info("every carried object is checked against its payload (%s)", VERIFY_ENV)
         self._lock = threading.RLock()
         self._ids = itertools.count()
+        self.matching_changes = [0]  # every participant's bus's (see swarm.bus.Bus)
         self._subscribers: dict[int, tuple[str, Inbox, str]] = {}
         self._watchers: dict[int, tuple[str, Inbox, str]] = {}
         self._tokens: dict[int, tuple[str, InprocBus]] = {}
@@ -208,6 +209,7 @@ class _InprocPublisher:
             inbox.takes_carried(tag) for inbox, tag in targets
         )
         self.matching = bool(targets)
+        self._network.matching_changes[0] += 1  # after the flag (see swarm.bus.Bus)
 
     def refresh(self) -> bool:
         return self.matching
@@ -239,6 +241,7 @@ class InprocBus:
         self.network = network
         self.name = name
         self.channels = False  # every item goes into its inbox's queue
+        self.matching_changes = network.matching_changes
         self._declared: list[Entity] = []
 
     def _keep(self, entity: Entity) -> Entity:
