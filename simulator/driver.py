@@ -493,7 +493,7 @@ class SimDriver(StopOnSignal):
         if self.clock_pub.matching:
             self.clock_pub.put(Clock(e.tick, e.time).encode())
         status_due = e.tick % self.ticks_per_second == 0
-        if status_due:
+        if status_due and self.health_pub.matching:
             counts = self.drops.as_dict()
             health = SimHealth(
                 e.tick, e.time, self.drops.total, tuple(counts), tuple(counts.values())

@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,8 +42,6 @@ METRIC_COLUMNS = (
     "exchanges",
     "commanded",
 )
-# What the csv module quotes in a field (its default dialect): such a row goes through it.
-_NEEDS_QUOTES = re.compile(r'[,"\r\n]')
 
 
 @dataclass
@@ -60,22 +57,34 @@ class RobotRecord:
 
 class _CsvLines:
     """Rows as csv.writer writes them (its default dialect: the str of each field, a
-    comma between, CRLF), made by joining the fields, which is twice as fast as the csv
-    module; a row with a field that needs quotes goes through the module."""
+    comma between, CRLF), made by one format of the fields, which is twice as fast as the
+    csv module; a row with a field that needs quotes (one that holds a comma, a quote or
+    a line break) goes through the module."""
 
     def __init__(self) -> None:
         self._writer = csv.writer(self)
         self._line = ""
+        self._formats: dict[int, str] = {}  # "%s,%s...\r\n", by the number of fields
 
     def write(self, line: str) -> None:  # the csv module's output, one row at a time
         self._line = line
 
     def line(self, row: tuple) -> str:
-        for value in row:
-            if type(value) is str and _NEEDS_QUOTES.search(value):
-                self._writer.writerow(row)
-                return self._line
-        return ",".join(map(str, row)) + "\r\n"
+        form = self._formats.get(len(row))
+        if form is None:
+            form = self._formats[len(row)] = ",".join(["%s"] * len(row)) + "\r\n"
+        line = form % row  # the str of each field, as the csv module writes it
+        end = len(line) - 2
+        # No field holds a comma, a quote or a line break: one of them would show here.
+        if (
+            line.count(",") == len(row) - 1
+            and '"' not in line
+            and line.find("\r") == end
+            and line.find("\n") == end + 1
+        ):
+            return line
+        self._writer.writerow(row)
+        return self._line
 
 
 class Metrics:

@@ -1,4 +1,4 @@
-"""swarm.metrics writes metrics.csv's rows by joining their fields: the same bytes as the
+"""swarm.metrics makes metrics.csv's rows by formatting their fields: the same bytes as the
 csv module's writer, for any row a run can make and any strings a sample can bring."""
 
 from __future__ import annotations
