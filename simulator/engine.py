@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import math
-import operator
 from typing import Any
 
 import numpy as np
@@ -525,14 +524,27 @@ class Engine:
         """step_kernels.step_bodies' arguments before and after the time, and the
         compiled function of their types, called directly (swarm.jit.entry_point): made
         again whenever one of the objects they are made of is another."""
-        native = self._native
+        native, made = self._native, self._stepping
         assert native is not None
+        if made is not None:
+            o = made[0]
+            if (
+                o[0] is native
+                and o[1] is self._body_rows
+                and o[2] is self._control_rows
+                and o[3] is self._joint_handles
+                and o[4] is self._traction_forces
+                and o[5] is self.motor
+                and o[6] is self.target
+                and o[7] is self.last_command
+                and o[8] is self.holding
+                and o[9] is self.yaw
+                and o[10] is self.pos
+            ):
+                return made[1]
         objects = (native, self._body_rows, self._control_rows, self._joint_handles)
         objects += (self._traction_forces, self.motor, self.target, self.last_command)
         objects += (self.holding, self.yaw, self.pos)
-        made = self._stepping
-        if made is not None and all(map(operator.is_, made[0], objects)):
-            return made[1]
         m, dt = self.model, self.cfg.dt
         head = (native.functions, native.space, native.tables, native.rows, native.headers)
         head += (

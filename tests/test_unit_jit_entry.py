@@ -58,7 +58,10 @@ def test_the_engine_reads_an_array_that_was_replaced():
     assert _frames(engine) == _frames(twin)
     engine.yaw = engine.yaw + 0.25
     twin.yaw[:] += 0.25
-    engine.pos = engine.pos.copy()
+    for e in (engine, twin):
+        e.step()
+    assert _frames(engine) == _frames(twin)
+    engine.pos = engine.pos.copy()  # alone: each array is looked at
     for e in (engine, twin):
         e.step()
     assert _frames(engine) == _frames(twin)
