@@ -593,6 +593,7 @@ class SimDriver(StopOnSignal):
         for face in self.faces:
             face.refresh_matching()
         self.clock_pub.refresh()
+        self.health_pub.refresh()
         self.batch_pub.refresh()
         self.status_batch_pub.refresh()
 

@@ -106,7 +106,13 @@ class Bus(Protocol):
 
 
 class _ZenohPublisher:
-    def __init__(self, session: zenoh.Session, key: str, express: bool, changes: list[int]) -> None:
+    def __init__(
+        self,
+        session: zenoh.Session,
+        key: str,
+        express: bool,
+        changes: tuple[list[int], threading.Lock],
+    ) -> None:
         self.key = key
         self._pub = session.declare_publisher(
             key, congestion_control=zenoh.CongestionControl.BLOCK, express=express
@@ -133,7 +139,9 @@ class _ZenohPublisher:
     def _set_matching(self, matching: bool) -> None:
         if matching != self.matching:
             self.matching = matching
-            self._changes[0] += 1  # after the flag: whoever sees the count sees the flag
+            count, lock = self._changes
+            with lock:  # Zenoh's threads (the listener) and the owner's (refresh)
+                count[0] += 1  # after the flag: whoever sees the count sees the flag
 
     def undeclare(self) -> None:
         self._listener.undeclare()
@@ -194,13 +202,15 @@ class ZenohBus:
         self.name = name
         self.channels = True
         self.matching_changes = [0]
+        self._changes_lock = threading.Lock()
 
     @classmethod
     def open(cls, endpoints: Endpoints, name: str = "zenoh") -> ZenohBus:
         return cls(open_session(endpoints), name)
 
     def publisher(self, key: str, *, express: bool = False) -> Publisher:
-        return _ZenohPublisher(self.session, key, express, self.matching_changes)
+        changes = (self.matching_changes, self._changes_lock)
+        return _ZenohPublisher(self.session, key, express, changes)
 
     def subscribe(self, pattern: str, inbox: Inbox, tag: str, *, channel: bool = False) -> Entity:
         if channel and not inbox.has_channel:

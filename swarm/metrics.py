@@ -59,7 +59,7 @@ class _CsvLines:
     """Rows as csv.writer writes them (its default dialect: the str of each field, a
     comma between, CRLF), made by one format of the fields, which is twice as fast as the
     csv module; a row with a field that needs quotes (one that holds a comma, a quote or
-    a line break) goes through the module."""
+    a line break), a None or only one field goes through the module."""
 
     def __init__(self) -> None:
         self._writer = csv.writer(self)
@@ -76,8 +76,11 @@ class _CsvLines:
         line = form % row  # the str of each field, as the csv module writes it
         end = len(line) - 2
         # No field holds a comma, a quote or a line break: one of them would show here.
+        # (The csv module writes None as an empty field, and a lone empty field quoted.)
         if (
-            line.count(",") == len(row) - 1
+            len(row) > 1
+            and None not in row
+            and line.count(",") == len(row) - 1
             and '"' not in line
             and line.find("\r") == end
             and line.find("\n") == end + 1

@@ -236,6 +236,7 @@ class RelayObserver(Observer):
             self.proc.send_signal(signal.SIGTERM)
         self.proc.wait(timeout=15)
         self.reader.join(timeout=15)
+        assert not self.reader.is_alive(), "the relay's output did not end"
         while self._take(0):
             pass
 

@@ -13,7 +13,7 @@ from swarm.config import load_config
 from swarm.inbox import Inbound, Inbox
 from swarm.inproc import InprocBus, InprocNetwork
 from swarm.keys import WorldKeys
-from swarm.messages import Clock, Odometry, decode
+from swarm.messages import Clock, Odometry, SimHealth, decode
 from swarm.transport import Endpoints, free_port, loopback_endpoint
 
 
@@ -88,3 +88,26 @@ def test_a_stream_subscriber_that_comes_mid_run_gets_every_tick_from_then_on():
     assert joiner.clock == list(range(100))  # a clock sample at every tick's frames
     odometry = [decode(Odometry, item.payload) for item in joiner.odometry.drain()]
     assert [round(o.time / cfg.world.dt) for o in odometry] == list(range(40, 100))
+
+
+def test_an_observer_that_subscribed_before_the_start_gets_the_first_health_sample():
+    """The health sample goes only to a subscriber now, and one that the simulator waited
+    for gets it from the first whole second on (the simulator also asks the transport
+    who subscribes before its first step, in case the listener has not spoken yet)."""
+    cfg = load_config("paper", robots=3)
+    keys = WorldKeys("early")
+    endpoint = loopback_endpoint(free_port())
+    sim_bus = ZenohBus.open(Endpoints(listen=(endpoint,)), "sim")
+    observer = ZenohBus.open(Endpoints(connect=(endpoint,)), "observer")
+    try:
+        inbox = Inbox()
+        observer.subscribe(keys.sim_health, inbox, "health")
+        token = observer.token(keys.alive_observer("obs"))  # after its subscription
+        options = SimOptions("early", 1, duration=3.0, wait_for_agents=False, observers=("obs",))
+        assert SimDriver(cfg, options).run(sim_bus) == 0
+        first = inbox.get(timeout=30)
+        assert first is not None, "no health sample"
+        assert decode(SimHealth, first.payload).tick == 0
+        token.undeclare()
+    finally:
+        observer.session.close()

@@ -33,6 +33,14 @@ def test_a_row_is_what_the_csv_module_writes(rows):
     assert "".join(lines.line(row) for row in rows) == by_the_csv_module(rows)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.lists(st.one_of(FIELD, st.none()), min_size=1, max_size=3), max_size=5))
+def test_a_short_row_or_one_with_none_is_what_the_csv_module_writes(rows):
+    lines = _CsvLines()
+    rows = [tuple(row) for row in rows]
+    assert "".join(lines.line(row) for row in rows) == by_the_csv_module(rows)
+
+
 def test_a_runs_file_is_what_the_csv_module_writes(tmp_path):
     metrics = Metrics(("r0", "r1"), 0.1, tmp_path / "metrics.csv")
     for second in range(5):
