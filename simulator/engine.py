@@ -523,7 +523,8 @@ class Engine:
     def _step_call(self) -> tuple[tuple, tuple, Any]:
         """step_kernels.step_bodies' arguments before and after the time, and the
         compiled function of their types, called directly (swarm.jit.entry_point): made
-        again whenever one of the objects they are made of is another."""
+        again whenever one of the objects they are made of is another. The model's
+        numbers, dt and SUBSTEPS are read when they are made: constants of a world."""
         native, made = self._native, self._stepping
         assert native is not None
         if made is not None:
