@@ -543,9 +543,19 @@ class Engine:
                 and o[10] is self.pos
             ):
                 return made[1]
-        objects = (native, self._body_rows, self._control_rows, self._joint_handles)
-        objects += (self._traction_forces, self.motor, self.target, self.last_command)
-        objects += (self.holding, self.yaw, self.pos)
+        objects = (
+            native,
+            self._body_rows,
+            self._control_rows,
+            self._joint_handles,
+            self._traction_forces,
+            self.motor,
+            self.target,
+            self.last_command,
+            self.holding,
+            self.yaw,
+            self.pos,
+        )  # in the order checked above
         m, dt = self.model, self.cfg.dt
         head = (native.functions, native.space, native.tables, native.rows, native.headers)
         head += (
@@ -832,7 +842,6 @@ class Engine:
         cfg = self.cfg
         readings = (self.motor, levels, refilling, self.actuator)
         call = self._sense = frames.SenseCall(
-            (sensing, self.pos, self.yaw, *readings, self.life_counts),
             self._frame_layout,
             sensing,
             self.pos,

@@ -534,7 +534,7 @@ class FrameBuffer:
 class SenseCall:
     """:func:`_sense_and_encode` for one world: its arguments made once, but for the tick,
     the time and the buffer's arrays, from the engine's arrays and constants, the same
-    objects at every tick (``objects``, which the engine checks), and the
+    objects at every tick (``objects``: the ones given, which the engine checks), and the
     compiled function of their types, called directly (:func:`swarm.jit.entry_point`).
 
     ``sensing`` is ``Engine._sensors()`` (the sensors' fixed inputs, and the task area);
@@ -544,7 +544,6 @@ class SenseCall:
 
     def __init__(
         self,
-        objects: tuple,
         layout: FrameLayout,
         sensing: tuple,
         pos: np.ndarray,
@@ -553,7 +552,7 @@ class SenseCall:
         counts: np.ndarray,
         scales: tuple[float, float],
     ) -> None:
-        self.objects = objects  # what the arguments were made of
+        self.objects = (sensing, pos, yaw, *readings, counts)  # what the arguments are of
         self.head = (pos, yaw, *sensing, layout.header, layout.resources, layout.marker_heads)
         self.head += (layout.marker_starts, layout.robot_head)
         self.middle = (*readings, counts, *scales, _BIG_ENDIAN)
@@ -636,7 +635,7 @@ def warm_up() -> None:
     pos, yaw = np.array([[1.0, 1.0], [1.5, 1.2]]), np.zeros(2)
     counts = np.zeros((2, 3), dtype=np.int64)
     out = FrameBuffer(2, 16)  # too small: the call that grows it is compiled too
-    call = SenseCall((sensing,), layout, sensing, pos, yaw, readings, counts, (0.1, 0.1))
+    call = SenseCall(layout, sensing, pos, yaw, readings, counts, (0.1, 0.1))
     for layouts in (False, True):
         sense_and_encode_frames(call, 0, 0.0, out, layouts)
     out.batch(BatchLayout(["r0", "r1"]))
