@@ -55,7 +55,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, StopOnSignal
+from swarm.transport import Endpoints, StopOnSignal, low_latency_if_fits
 from swarm.velocity_wire import velocity_bytes
 
 log = logging.getLogger("swarm.agent")
@@ -169,12 +169,24 @@ class AgentHost(StopOnSignal):
     def run(self, bus: Bus | None = None) -> int:
         """Run on ``bus`` (closed at the end), or on a Zenoh session of the options."""
         if bus is None:
-            bus = ZenohBus.open(self.options.endpoints, self.host_name)
+            bus = ZenohBus.open(self._endpoints(), self.host_name)
         declared: list[Any] = []
         try:
             return self._run(bus, declared)
         finally:
             bus.close(declared)
+
+    def _endpoints(self) -> Endpoints:
+        """The options' endpoints; without the low-latency transport where a command
+        batch of this host's robots could be larger than it takes (swarm.transport). The
+        host's other samples (commands, telemetry, the exchange's) are of a fixed size."""
+        endpoints = self.options.endpoints
+        if not endpoints.low_latency:
+            return endpoints
+        robots = self.options.robots
+        n = len(robots)
+        worst = CommandBatch((1 << 63) - 1, robots, (0.0,) * n, (0.0,) * n, (-1,) * n)
+        return low_latency_if_fits(endpoints, len(worst.encode()), "command batches", log)
 
     def _run(self, bus: Bus, declared: list[Any]) -> int:
         k = self.keys

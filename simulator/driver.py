@@ -28,6 +28,7 @@ import numpy as np
 
 from simulator.checkpoint import load_engine, save_engine
 from simulator.engine import Engine
+from simulator.sample_bound import largest_sample
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import DecodedStatusBatch, LaidOutBatch, LaidOutCommands
 from swarm.config import SwarmConfig, config_to_dict
@@ -46,7 +47,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, StopOnSignal
+from swarm.transport import Endpoints, StopOnSignal, low_latency_if_fits
 from swarm.velocity_wire import read_velocity
 
 log = logging.getLogger("swarm.sim")
@@ -186,7 +187,7 @@ class SimDriver(StopOnSignal):
     def run(self, bus: Bus | None = None) -> int:
         """Run on ``bus`` (closed at the end), or on a Zenoh session of the options."""
         if bus is None:
-            bus = ZenohBus.open(self.options.endpoints, "sim")
+            bus = ZenohBus.open(self._endpoints(), "sim")
         declared: list[Any] = []
         faces: list[_RobotFace] = []
         try:
@@ -320,9 +321,21 @@ class SimDriver(StopOnSignal):
             entity.undeclare()
         self.inputs = []
 
+    def _endpoints(self) -> Endpoints:
+        """The options' endpoints; without the low-latency transport where one of this
+        world's samples could be larger than it takes (swarm.transport)."""
+        endpoints = self.options.endpoints
+        if not endpoints.low_latency:
+            return endpoints
+        largest = largest_sample(self.engine, self._world_state_message("running").encode())
+        return low_latency_if_fits(endpoints, largest, "samples of this world", log)
+
     def _world_state(self, state: str) -> None:
+        self.world_pub.put(self._world_state_message(state).encode())
+
+    def _world_state_message(self, state: str) -> WorldState:
         e = self.engine
-        msg = WorldState(
+        return WorldState(
             state,
             e.tick,
             e.time,
@@ -336,7 +349,6 @@ class SimDriver(StopOnSignal):
                 "dropped": self.drops.as_dict(),
             },
         )
-        self.world_pub.put(msg.encode())
 
     # ---- inbox handling ------------------------------------------------------------------
 

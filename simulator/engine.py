@@ -852,6 +852,12 @@ class Engine:
         )
         return call
 
+    def sense_batch_bound(self) -> int:
+        """At most how many bytes a sense batch of this world takes: every robot seeing
+        every marker and every other robot (a robot's own frame is less)."""
+        frames_bytes = self._frame_layout.frames_bound(len(self.names), len(self.sonar_pose))
+        return self._batch_layout.batch_bound(frames_bytes)
+
     def last_frames(self) -> list[bytes]:
         """The frames that :meth:`frames_and_layouts` encoded last."""
         return self._frame_buffer.frames()

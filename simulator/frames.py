@@ -53,6 +53,35 @@ class FrameLayout:
         self.robot_head = _head(["robot", -1, 0.0, 0.0], _DETECTION_TAIL)
         self.marker_codes = np.array([fl.kind_code(kind) for kind, _ in markers], dtype=float)
 
+    def frames_bound(self, robots: int, sonars: int) -> int:
+        """At most how many bytes the frames of ``robots`` robots take, each seeing every
+        marker and every other robot."""
+        sizes = (len(self.header), len(self.resources), sonars, len(RESOURCE_TYPES))
+        seen = robots * (robots - 1)
+        return int(frames_room(sizes, self.marker_starts, len(self.robot_head), robots, seen))
+
+
+@compiled
+def frames_room(
+    sizes: tuple[int, int, int, int],
+    marker_starts: np.ndarray,
+    robot_head: int,
+    robots: int,
+    robots_seen: int,
+) -> int:
+    """The room that the frames of ``robots`` robots may take, who see every marker and
+    ``robots_seen`` robots in all: ``sizes`` are the lengths of the payload's header and
+    of the resource names, the sonars and the resources. Every number is written in its
+    longest form here, so a frame never takes more."""
+    header, resources, sonars, resource_count = sizes
+    markers = len(marker_starts) - 1
+    head_max = max(robot_head, 1)
+    for j in range(markers):
+        head_max = max(head_max, marker_starts[j + 1] - marker_starts[j])
+    detection = head_max + 2 * 9 + 1
+    fixed = header + resources + 40 * 9 + 9 * sonars + 10 * resource_count + 40
+    return robots * fixed + (robots * markers + robots_seen) * detection
+
 
 @compiled
 def _put_bytes(buf: np.ndarray, p: int, blob: np.ndarray, start: int, end: int) -> int:
@@ -171,12 +200,8 @@ def _encode(
     n, sonars = sonar.shape
     markers = marker_range.shape[1]
     resource_count = levels.shape[1]
-    head_max = max(len(robot_head), 1)
-    for j in range(markers):
-        head_max = max(head_max, marker_starts[j + 1] - marker_starts[j])
-    detection = head_max + 2 * 9 + 1
-    fixed = len(header) + len(resources) + 40 * 9 + 9 * sonars + 10 * resource_count + 40
-    size = n * fixed + (n * markers + len(seen_i)) * detection
+    sizes = (len(header), len(resources), sonars, resource_count)
+    size = frames_room(sizes, marker_starts, len(robot_head), n, len(seen_i))
     if size > len(buf):
         return -size, np.empty(0)
     readings = (pose, motor, sonar, markers_seen, marker_range, marker_bearing)
@@ -421,6 +446,13 @@ class BatchLayout:
         self.time_key = _packed_bytes(None, "time")
         self.middle = _packed_bytes(None, "robots", list(robots), "frames")
         self.tail = _packed_bytes(None, "_v", SCHEMA_VERSION, "_t", SenseBatch.KIND)
+        self.robots = len(robots)
+
+    def batch_bound(self, frames_bytes: int) -> int:
+        """At most how many bytes a batch of frames of ``frames_bytes`` in all takes: its
+        constant parts, the tick and the time, the array's header and each bin's."""
+        constant = len(self.head) + len(self.time_key) + len(self.middle) + len(self.tail)
+        return constant + 2 * 9 + 5 + 5 * self.robots + frames_bytes
 
 
 def _packed_bytes(first: int | None, *values: object) -> np.ndarray:

@@ -59,6 +59,13 @@ ZenohConfigOpt = Annotated[
     ),
 ]
 LogLevelOpt = Annotated[str, typer.Option("--log-level", help="debug, info, warning or error.")]
+LowLatencyOpt = Annotated[
+    bool,
+    typer.Option(
+        help="Zenoh's low-latency transport on links to parts that ask for it too, while "
+        "this part's samples cannot be larger than it takes (swarm run asks for it)."
+    ),
+]
 
 
 def fail(message: str, code: int = 2) -> None:
@@ -123,8 +130,9 @@ def endpoints(
     connect: list[str] | None,
     zenoh_config: Path | None,
     mode: str = "peer",
+    low_latency: bool = False,
 ) -> Endpoints:
-    return Endpoints.from_options(listen, connect, mode, zenoh_config)
+    return Endpoints.from_options(listen, connect, mode, zenoh_config, low_latency)
 
 
 @app.command()
@@ -159,6 +167,7 @@ def sim(
     fresh: Annotated[
         bool, typer.Option(help="Start a new world even if the checkpoint exists.")
     ] = False,
+    low_latency: LowLatencyOpt = False,
     log_level: LogLevelOpt = "info",
 ) -> None:
     """Run the simulator: pymunk physics behind each robot's Pioneer 2DX key space."""
@@ -177,7 +186,7 @@ def sim(
         rtf=parse_rtf(rtf),
         wait_for_agents=wait_for_agents,
         observers=tuple(observer or ()),
-        endpoints=endpoints(listen, connect, zenoh_config),
+        endpoints=endpoints(listen, connect, zenoh_config, low_latency=low_latency),
         checkpoint=checkpoint,
         checkpoint_every_s=checkpoint_every,
         fresh=fresh,
@@ -218,6 +227,7 @@ def agent(
     checkpoint_every: Annotated[
         float, typer.Option(help="Simulated seconds between checkpoints (also at exit).")
     ] = 60.0,
+    low_latency: LowLatencyOpt = False,
     log_level: LogLevelOpt = "info",
 ) -> None:
     """Run agents: behaviours, Q-learning and (hybrid) the knowledge exchange.
@@ -248,7 +258,7 @@ def agent(
             mode,
             seed,
             world_id,
-            endpoints(listen, connect, zenoh_config),
+            endpoints(listen, connect, zenoh_config, low_latency=low_latency),
             batch=batch,
             checkpoint_dir=checkpoint_dir,
             checkpoint_every_s=checkpoint_every,

@@ -56,6 +56,10 @@ END_TIMEOUT_S = 15.0
 OBSERVER = "monitor"
 RECORDER = "recorder"  # the recorder's observer token name (swarm.recording.recorder)
 REPORT_EVERY_S = 100.0  # simulated seconds between info lines on the log
+# The simulator and the agent processes ask for Zenoh's low-latency transport between
+# them; each one checks that its samples fit it (swarm.transport). The monitor and the
+# recorder keep the default transport, so their links do too.
+LOW_LATENCY = ("--low-latency",)
 
 
 class RunError(RuntimeError):
@@ -197,6 +201,7 @@ class SwarmRun:
             str(o.duration),
             "--listen",
             endpoint,
+            *LOW_LATENCY,
         ]
         for name in self._observers():
             args += ["--observer", name]
@@ -236,6 +241,7 @@ class SwarmRun:
             *self._common_args(),
             "--connect",
             endpoint,
+            *LOW_LATENCY,
         ]
         return start_child(name, args, o.out / "logs", robots, cores, self.relay)
 

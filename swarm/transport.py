@@ -8,7 +8,9 @@ command line are added to it.
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import logging
 import socket
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +39,7 @@ class Endpoints:
     mode: str = "peer"
     config_file: Path | None = None
     lease_ms: int | None = None
+    low_latency: bool = False  # see LOW_LATENCY_MAX_SAMPLE
 
     @classmethod
     def from_options(
@@ -45,8 +48,51 @@ class Endpoints:
         connect: Sequence[str] | None = None,
         mode: str = "peer",
         config_file: Path | None = None,
+        low_latency: bool = False,
     ) -> Endpoints:
-        return cls(tuple(listen or ()), tuple(connect or ()), mode, config_file)
+        return cls(
+            tuple(listen or ()), tuple(connect or ()), mode, config_file, low_latency=low_latency
+        )
+
+
+# Zenoh's low-latency transport: a sample is written to the link by the thread that puts
+# it, in one piece, and read in one piece by the receiving thread, where the default
+# transport hands it to a sending thread that batches it, and splits what does not fit a
+# batch. A link uses it only if both of its ends ask for it (with QoS off), and other
+# links keep the default. It does not split: a sample larger than the receiving link's
+# batch (49152 bytes on loopback here) closes that link. So a part asks for it only when
+# none of its samples can be larger than this (``swarm run`` asks for it, and the
+# simulator and each host check their own samples: docs/performance.md).
+LOW_LATENCY_MAX_SAMPLE = 32 * 1024
+
+
+def low_latency_if_fits(
+    endpoints: Endpoints, largest: int, what: str, log: logging.Logger
+) -> Endpoints:
+    """``endpoints``, without the low-latency transport if a part's largest sample
+    (``largest`` bytes, ``what`` says of which kind) could be more than it takes."""
+    if not endpoints.low_latency:
+        return endpoints
+    if largest > LOW_LATENCY_MAX_SAMPLE:
+        log.info(
+            "the default Zenoh transport: %s may take %d bytes, more than the low-latency "
+            "transport's %d",
+            what,
+            largest,
+            LOW_LATENCY_MAX_SAMPLE,
+        )
+        return dataclasses.replace(endpoints, low_latency=False)
+    log.info("Zenoh's low-latency transport: %s of at most %d bytes", what, largest)
+    return endpoints
+
+
+def _ask_low_latency(cfg: zenoh.Config) -> None:
+    cfg.insert_json5("transport/unicast/lowlatency", "true")
+    cfg.insert_json5("transport/unicast/qos/enabled", "false")
+    # Two peers that learn of each other by gossip would open a link each at once; the
+    # low-latency transport can lose both (each end closes the other's), and the peers
+    # stay apart. Only the peer of the greater id opens it.
+    cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
 
 
 _IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
@@ -93,6 +139,8 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
             cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
         if endpoints.connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
+        if endpoints.low_latency:
+            _ask_low_latency(cfg)
         return cfg
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(endpoints.mode))
@@ -107,6 +155,8 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
         cfg.insert_json5("connect/timeout_ms", "10000")
     if endpoints.lease_ms is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(endpoints.lease_ms)))
+    if endpoints.low_latency:
+        _ask_low_latency(cfg)
     return cfg
 
 

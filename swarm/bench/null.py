@@ -5,7 +5,9 @@ robot's sense key (or, with ``--batch``, one batch of them all) and wait, throug
 same Inbox, for every robot's cmd/vel (or the one command batch). ``agent`` role: answer
 each frame with a pre-encoded command; ``--robot`` repeated hosts several robots in one
 process, as ``swarm agent`` does. ``ping``/``pong`` measure the raw pub/sub round trip
-between two processes. ``swarm bench`` runs them: ``python -m swarm.bench.null ROLE``.
+between two processes. ``swarm bench`` runs them: ``python -m swarm.bench.null ROLE``,
+the null lockstep with ``--low-latency`` (Zenoh's low-latency transport, which
+``swarm run``'s parts take for samples this small), the raw round trip without.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from swarm.transport import Endpoints, open_session
 def sim(args: argparse.Namespace) -> None:
     keys = WorldKeys(args.world_id)
     names = [f"r{i}" for i in range(args.robots)]
-    session = open_session(Endpoints(listen=(args.endpoint,)))
+    session = open_session(Endpoints(listen=(args.endpoint,), low_latency=args.low_latency))
     inbox = Inbox()
     block = zenoh.CongestionControl.BLOCK
     commands = keys.all_cmd_batches if args.batch else keys.all_commands
@@ -77,7 +79,7 @@ def sim(args: argparse.Namespace) -> None:
 def agent(args: argparse.Namespace) -> None:
     keys = WorldKeys(args.world_id)
     robots = [keys.robot(name) for name in args.robot or ["r0"]]
-    session = open_session(Endpoints(connect=(args.endpoint,)))
+    session = open_session(Endpoints(connect=(args.endpoint,), low_latency=args.low_latency))
     inbox = Inbox()
     block = zenoh.CongestionControl.BLOCK
     entities: list = []
@@ -158,6 +160,9 @@ def main() -> None:
     parser.add_argument("--robots", type=int, default=3)
     parser.add_argument("--robot", action="append", help="a robot to host (repeatable)")
     parser.add_argument("--batch", action="store_true", help="one sample per tick each way")
+    parser.add_argument(
+        "--low-latency", action="store_true", help="Zenoh's low-latency transport, as swarm run"
+    )
     parser.add_argument("--ticks", type=int, default=3000)
     parser.add_argument("--warmup", type=int, default=200)
     parser.add_argument("--frame-bytes", type=int, default=700)
