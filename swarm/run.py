@@ -56,9 +56,11 @@ END_TIMEOUT_S = 15.0
 OBSERVER = "monitor"
 RECORDER = "recorder"  # the recorder's observer token name (swarm.recording.recorder)
 REPORT_EVERY_S = 100.0  # simulated seconds between info lines on the log
-# The simulator and the agent processes ask for Zenoh's low-latency transport between
-# them; each one checks that its samples fit it (swarm.transport). The monitor and the
-# recorder keep the default transport, so their links do too.
+# Where one agent process hosts every agent, it and the simulator ask for Zenoh's
+# low-latency transport between them; each checks that its samples fit it
+# (swarm.transport). The monitor and the recorder keep the default transport, so their
+# links do too. Not with more agent processes: among 20 or 30 peers of that transport,
+# one run in two or three lost a link as the peers met, and its part never started.
 LOW_LATENCY = ("--low-latency",)
 
 
@@ -192,6 +194,9 @@ class SwarmRun:
     def _observers(self) -> tuple[str, ...]:
         return (OBSERVER,) + ((RECORDER,) if self.options.record is not None else ())
 
+    def _low_latency(self) -> tuple[str, ...]:
+        return LOW_LATENCY if len(self.groups()) == 1 else ()
+
     def _start_sim(self, endpoint: str) -> Part:
         o = self.options
         args = [
@@ -201,7 +206,7 @@ class SwarmRun:
             str(o.duration),
             "--listen",
             endpoint,
-            *LOW_LATENCY,
+            *self._low_latency(),
         ]
         for name in self._observers():
             args += ["--observer", name]
@@ -241,7 +246,7 @@ class SwarmRun:
             *self._common_args(),
             "--connect",
             endpoint,
-            *LOW_LATENCY,
+            *self._low_latency(),
         ]
         return start_child(name, args, o.out / "logs", robots, cores, self.relay)
 
@@ -293,7 +298,7 @@ class SwarmRun:
             else:
                 endpoint = loopback_endpoint(free_port())
                 sim = self._start_sim(endpoint)
-                bus = ZenohBus.open(Endpoints(connect=(endpoint,)), "monitor")
+                bus = ZenohBus.open(Endpoints(connect=(endpoint,), one_way_gossip=True), "monitor")
             self.children.append(sim)
             k = self.keys
             for tag, key in [*self._books().items(), ("world", k.world_state)]:

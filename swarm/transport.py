@@ -40,6 +40,7 @@ class Endpoints:
     config_file: Path | None = None
     lease_ms: int | None = None
     low_latency: bool = False  # see LOW_LATENCY_MAX_SAMPLE
+    one_way_gossip: bool = False  # see _one_way_gossip
 
     @classmethod
     def from_options(
@@ -51,7 +52,12 @@ class Endpoints:
         low_latency: bool = False,
     ) -> Endpoints:
         return cls(
-            tuple(listen or ()), tuple(connect or ()), mode, config_file, low_latency=low_latency
+            tuple(listen or ()),
+            tuple(connect or ()),
+            mode,
+            config_file,
+            low_latency=low_latency,
+            one_way_gossip=low_latency,
         )
 
 
@@ -89,10 +95,22 @@ def low_latency_if_fits(
 def _ask_low_latency(cfg: zenoh.Config) -> None:
     cfg.insert_json5("transport/unicast/lowlatency", "true")
     cfg.insert_json5("transport/unicast/qos/enabled", "false")
-    # Two peers that learn of each other by gossip would open a link each at once; the
-    # low-latency transport can lose both (each end closes the other's), and the peers
-    # stay apart. Only the peer of the greater id opens it.
+
+
+def _one_way_gossip(cfg: zenoh.Config) -> None:
+    """Two peers that learn of each other by gossip open a link each at once. With the
+    low-latency transport at one end or both, both links can be lost (each end closes
+    the other's) and the peers stay apart: one time in seven for two peers. With this,
+    of two peers that both have it only the one of the greater id opens the link.
+    ``swarm run`` gives it to all its parts, which all reach each other on loopback."""
     cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
+
+
+def _apply_options(cfg: zenoh.Config, endpoints: Endpoints) -> None:
+    if endpoints.low_latency:
+        _ask_low_latency(cfg)
+    if endpoints.one_way_gossip:
+        _one_way_gossip(cfg)
 
 
 _IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
@@ -139,8 +157,7 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
             cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
         if endpoints.connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
-        if endpoints.low_latency:
-            _ask_low_latency(cfg)
+        _apply_options(cfg, endpoints)
         return cfg
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(endpoints.mode))
@@ -155,8 +172,7 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
         cfg.insert_json5("connect/timeout_ms", "10000")
     if endpoints.lease_ms is not None:
         cfg.insert_json5("transport/link/tx/lease", str(int(endpoints.lease_ms)))
-    if endpoints.low_latency:
-        _ask_low_latency(cfg)
+    _apply_options(cfg, endpoints)
     return cfg
 
 

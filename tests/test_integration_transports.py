@@ -135,3 +135,15 @@ def test_an_unknown_transport_is_one_clear_line(tmp_path):
     assert done.returncode == 2
     assert "unknown transport 'carrier-pigeon'" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_only_a_relay_of_the_simulator_and_one_host_takes_the_low_latency_transport(runs):
+    """swarm.run: with one agent process, it and the simulator ask for Zenoh's
+    low-latency transport and take it (their samples fit it); with more, none asks."""
+    took = "Zenoh's low-latency transport:"
+    for name in ("zenoh, one agent per process", "zenoh, two agents hosted and one alone"):
+        for log in (runs[name] / "logs").glob("*.log"):
+            assert took not in log.read_text(), (name, log.name)
+    logs = runs["zenoh, three agents hosted"] / "logs"
+    for part in ("sim.log", "agents-r0.log"):
+        assert took in (logs / part).read_text(), part

@@ -77,12 +77,21 @@ def test_a_host_asks_for_low_latency_only_where_its_command_batch_fits_it(monkey
 
 def test_low_latency_asks_zenoh_for_it_with_qos_off_and_one_way_gossip():
     plain = zenoh_config(Endpoints())
-    asked = zenoh_config(Endpoints(low_latency=True))
+    asked = zenoh_config(Endpoints.from_options(low_latency=True))  # as --low-latency
     assert json.loads(plain.get_json("transport/unicast/lowlatency")) is False
+    assert json.loads(plain.get_json("scouting/gossip/autoconnect_strategy")) is None
     assert json.loads(asked.get_json("transport/unicast/lowlatency")) is True
     assert json.loads(asked.get_json("transport/unicast/qos/enabled")) is False
     strategy = json.loads(asked.get_json("scouting/gossip/autoconnect_strategy"))
     assert strategy["peer"]["to_peer"] == "greater-zid"
+    # The monitor of swarm run: the one-way gossip, on the default transport.
+    monitor = zenoh_config(Endpoints(one_way_gossip=True))
+    assert json.loads(monitor.get_json("transport/unicast/lowlatency")) is False
+    strategy = json.loads(monitor.get_json("scouting/gossip/autoconnect_strategy"))
+    assert strategy["peer"]["to_peer"] == "greater-zid"
+    # A part that falls back to the default transport keeps the one-way gossip.
+    fallen = dataclasses.replace(Endpoints.from_options(low_latency=True), low_latency=False)
+    assert json.loads(zenoh_config(fallen).get_json("transport/unicast/lowlatency")) is False
     # Everything else as the defaults: loopback only, multicast scouting off.
     assert json.loads(asked.get_json("listen/endpoints")) == ["tcp/127.0.0.1:0"]
     assert json.loads(asked.get_json("scouting/multicast/enabled")) is False

@@ -172,7 +172,9 @@ def raw_round_trip(ticks: int) -> float:
 
 def null_lockstep(robots: int, hosted: bool, ticks: int) -> float:
     ep = loopback_endpoint(free_port())
-    common = ["--endpoint", ep, "--ticks", str(ticks), "--robots", str(robots), "--low-latency"]
+    common = ["--endpoint", ep, "--ticks", str(ticks), "--robots", str(robots)]
+    if hosted:  # as swarm run's relay of the simulator and one host (swarm.run)
+        common.append("--low-latency")
     null = "swarm.bench.null"
     if hosted:
         hosts = [[arg for i in range(robots) for arg in ("--robot", f"r{i}")] + ["--batch"]]

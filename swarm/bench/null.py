@@ -6,8 +6,9 @@ same Inbox, for every robot's cmd/vel (or the one command batch). ``agent`` role
 each frame with a pre-encoded command; ``--robot`` repeated hosts several robots in one
 process, as ``swarm agent`` does. ``ping``/``pong`` measure the raw pub/sub round trip
 between two processes. ``swarm bench`` runs them: ``python -m swarm.bench.null ROLE``,
-the null lockstep with ``--low-latency`` (Zenoh's low-latency transport, which
-``swarm run``'s parts take for samples this small), the raw round trip without.
+the hosted null lockstep with ``--low-latency`` (Zenoh's low-latency transport, which
+``swarm run``'s simulator and single host take for samples this small), the others
+without.
 """
 
 from __future__ import annotations
