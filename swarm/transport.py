@@ -100,7 +100,7 @@ def _ask_low_latency(cfg: zenoh.Config) -> None:
 def _one_way_gossip(cfg: zenoh.Config) -> None:
     """Two peers that learn of each other by gossip open a link each at once. With the
     low-latency transport at one end or both, both links can be lost (each end closes
-    the other's) and the peers stay apart: one time in seven for two peers. With this,
+    the other's) and the peers stay apart: three times in twenty for two peers. With this,
     of two peers that both have it only the one of the greater id opens the link.
     ``swarm run`` gives it to all its parts, which all reach each other on loopback."""
     cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
