@@ -179,7 +179,8 @@ class AgentHost(StopOnSignal):
     def _endpoints(self) -> Endpoints:
         """The options' endpoints; without the low-latency transport where a command
         batch of this host's robots could be larger than it takes (swarm.transport). The
-        host's other samples (commands, telemetry, the exchange's) are of a fixed size."""
+        host's other samples (commands, telemetry, the exchange's) are of a fixed size, or
+        nearly: an exchange event lists the weight of each peer fused, 9 bytes each."""
         endpoints = self.options.endpoints
         if not endpoints.low_latency:
             return endpoints

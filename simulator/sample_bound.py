@@ -18,9 +18,16 @@ DROPS_ROOM = 2048
 
 def largest_sample(engine: Engine, world_state: bytes) -> int:
     """At most how many bytes one sample of the simulator takes in ``engine``'s world:
-    the sense batch (every robot sees every marker and every other robot), a robot's
-    fiducials, the status batch, or the world's state (``world_state`` as it starts,
-    with room for the counts of drops)."""
+    the largest of :func:`sample_bounds`."""
+    return max(sample_bounds(engine, world_state).values())
+
+
+def sample_bounds(engine: Engine, world_state: bytes) -> dict[str, int]:
+    """At most how many bytes each of the simulator's samples that grow with its world
+    takes: the sense batch (every robot sees every marker and every other robot), a
+    robot's fiducials, the status batch, the answer to a query of the sonars' geometry,
+    and the world's state (``world_state`` as it starts, with room for the counts of
+    drops). The others (odometry, power, the clock, events, health) are of a fixed size."""
     n = len(engine.names)
     kinds = [marker.kind for marker in engine.arena.markers] + ["robot"]
     longest = max(kinds, key=len)
@@ -30,6 +37,10 @@ def largest_sample(engine: Engine, world_state: bytes) -> int:
         0.0, True, 0.0, 0.0, _LONGEST_INT, 0.0, 0.0, 0.0, 0.0, (0.0,) * len(RESOURCE_TYPES), True
     ).encode()
     statuses = StatusBatch(_LONGEST_INT, 0.0, engine.names, (status,) * n).encode()
-    return max(
-        engine.sense_batch_bound(), len(fiducials), len(statuses), len(world_state) + DROPS_ROOM
-    )
+    return {
+        "sense batch": engine.sense_batch_bound(),
+        "fiducials": len(fiducials),
+        "status batch": len(statuses),
+        "sonar geometry": len(engine.sonar_geometry().encode()),
+        "world state": len(world_state) + DROPS_ROOM,
+    }

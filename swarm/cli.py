@@ -6,6 +6,7 @@ Exit codes: 0 success, 1 failure, 2 bad usage or configuration; errors are one l
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import logging
 import math
 import os
@@ -489,6 +490,13 @@ def record(
     listen: ListenOpt = None,
     connect: ConnectOpt = None,
     zenoh_config: ZenohConfigOpt = None,
+    one_way_gossip: Annotated[
+        bool,
+        typer.Option(
+            help="Open a link to a peer learnt by gossip only if this peer's id is the "
+            "greater, as parts with --low-latency do (swarm run asks for it beside them)."
+        ),
+    ] = False,
     log_level: LogLevelOpt = "info",
 ) -> None:
     """Record every sample of a world into a crash-safe, append-only log."""
@@ -510,7 +518,9 @@ def record(
     options = RecordOptions(
         world_id=world_id,
         out=out,
-        endpoints=endpoints(listen, connect, zenoh_config),
+        endpoints=dataclasses.replace(
+            endpoints(listen, connect, zenoh_config), one_way_gossip=one_way_gossip
+        ),
         header=header,
         stop_at_end=stop_at_end,
         agents=agents,

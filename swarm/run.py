@@ -232,6 +232,8 @@ class SwarmRun:
             "--connect",
             endpoint,
         ]
+        if self._low_latency():  # no two links at once with its peers (swarm.transport)
+            args.append("--one-way-gossip")
         return start_child("recorder", args, o.out / "logs")
 
     def _start_agents(self, robots: tuple[str, ...], endpoint: str, cores: set[int] | None) -> Part:

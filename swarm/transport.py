@@ -102,7 +102,8 @@ def _one_way_gossip(cfg: zenoh.Config) -> None:
     low-latency transport at one end or both, both links can be lost (each end closes
     the other's) and the peers stay apart: three times in twenty for two peers. With this,
     of two peers that both have it only the one of the greater id opens the link.
-    ``swarm run`` gives it to all its parts, which all reach each other on loopback."""
+    ``swarm run`` gives it to the monitor and, beside low-latency parts, the recorder
+    (``swarm record --one-way-gossip``): its parts all reach each other on loopback."""
     cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
 
 

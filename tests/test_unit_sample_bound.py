@@ -12,9 +12,9 @@ import pytest
 from agents.host import AgentHost, AgentOptions
 from simulator.driver import SimDriver, SimOptions
 from simulator.engine import Engine
-from simulator.sample_bound import largest_sample
+from simulator.sample_bound import largest_sample, sample_bounds
 from swarm.config import load_config
-from swarm.transport import LOW_LATENCY_MAX_SAMPLE, Endpoints, zenoh_config
+from swarm.transport import Endpoints, zenoh_config
 
 
 def crowded_world(robots: int):
@@ -32,23 +32,43 @@ def test_no_sense_batch_is_larger_than_its_bound_and_the_bound_is_not_loose(robo
         engine.step()
         engine.frames_and_layouts(False, split=False)
         largest = max(largest, len(engine.last_sense_batch()))
+        bounds = sample_bounds(engine, b"")
         for i in range(robots):
-            assert len(engine.fiducials(i).encode()) <= largest_sample(engine, b"")
+            assert len(engine.fiducials(i).encode()) <= bounds["fiducials"]
     bound = engine.sense_batch_bound()
+    assert bounds["sense batch"] == bound
     assert largest <= bound
     # Every number is counted at its longest (a float 9 bytes, where a frame's are), so
     # the bound is more than the batch, but of its order: it counts every detection.
     assert bound < 2 * largest, (largest, bound)
 
 
-def test_the_largest_sample_counts_the_world_state_and_the_status_batch():
-    engine = Engine(crowded_world(3), seed=3)
-    assert largest_sample(engine, b"x" * 50_000) > 50_000
-    small = largest_sample(engine, b"")
-    statuses = tuple(s.encode() for s in engine.statuses())
+def test_each_bound_is_at_least_its_sample_and_the_largest_sample_is_their_largest():
     from swarm.messages import StatusBatch
 
-    assert len(StatusBatch(engine.tick, engine.time, engine.names, statuses).encode()) <= small
+    engine = Engine(crowded_world(3), seed=3)
+    bounds = sample_bounds(engine, b"x" * 5000)
+    assert bounds["world state"] >= 5000
+    assert largest_sample(engine, b"x" * 5000) == max(bounds.values())
+    assert largest_sample(engine, b"x" * 50_000) > 50_000
+    for _ in range(5):
+        engine.step()
+        statuses = tuple(s.encode() for s in engine.statuses())
+        batch = StatusBatch(engine.tick, engine.time, engine.names, statuses).encode()
+        assert len(batch) <= bounds["status batch"]
+    assert len(engine.sonar_geometry().encode()) <= bounds["sonar geometry"]
+
+
+def test_a_robot_of_many_sonars_counts_its_geometry():
+    world = crowded_world(1)
+    angles = tuple(float(a % 360 - 180) for a in range(1200))
+    world = dataclasses.replace(
+        world, robot=dataclasses.replace(world.robot, sonar_angles_deg=angles)
+    )
+    engine = Engine(world, seed=3)
+    geometry = len(engine.sonar_geometry().encode())
+    assert geometry > 40_000  # more than the low-latency transport takes
+    assert largest_sample(engine, b"") >= geometry
 
 
 def test_the_simulator_asks_for_low_latency_only_where_its_samples_fit_it():
@@ -72,7 +92,6 @@ def test_a_host_asks_for_low_latency_only_where_its_command_batch_fits_it(monkey
     # A command batch of 3 robots is about 100 bytes: below a limit of 64, it does not fit.
     monkeypatch.setattr(swarm.transport, "LOW_LATENCY_MAX_SAMPLE", 64)
     assert not host._endpoints().low_latency
-    assert LOW_LATENCY_MAX_SAMPLE > 64
 
 
 def test_low_latency_asks_zenoh_for_it_with_qos_off_and_one_way_gossip():
