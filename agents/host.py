@@ -55,7 +55,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, StopOnSignal, low_latency_if_fits
+from swarm.transport import Endpoints, StopOnSignal, asks_low_latency, low_latency_if_fits
 from swarm.velocity_wire import velocity_bytes
 
 log = logging.getLogger("swarm.agent")
@@ -182,7 +182,7 @@ class AgentHost(StopOnSignal):
         host's other samples (commands, telemetry, the exchange's) are of a fixed size, or
         nearly: an exchange event lists the weight of each peer fused, 9 bytes each."""
         endpoints = self.options.endpoints
-        if not endpoints.low_latency:
+        if not asks_low_latency(endpoints):
             return endpoints
         robots = self.options.robots
         n = len(robots)

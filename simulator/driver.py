@@ -47,7 +47,7 @@ from swarm.messages import (
     WorldState,
     decode,
 )
-from swarm.transport import Endpoints, StopOnSignal, low_latency_if_fits
+from swarm.transport import Endpoints, StopOnSignal, asks_low_latency, low_latency_if_fits
 from swarm.velocity_wire import read_velocity
 
 log = logging.getLogger("swarm.sim")
@@ -325,7 +325,7 @@ class SimDriver(StopOnSignal):
         """The options' endpoints; without the low-latency transport where one of this
         world's samples could be larger than it takes (swarm.transport)."""
         endpoints = self.options.endpoints
-        if not endpoints.low_latency:
+        if not asks_low_latency(endpoints):
             return endpoints
         largest = largest_sample(self.engine, self._world_state_message("running").encode())
         return low_latency_if_fits(endpoints, largest, "samples of this world", log)

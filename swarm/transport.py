@@ -39,8 +39,11 @@ class Endpoints:
     mode: str = "peer"
     config_file: Path | None = None
     lease_ms: int | None = None
-    low_latency: bool = False  # see LOW_LATENCY_MAX_SAMPLE
+    low_latency: bool = False  # ask for it: see LOW_LATENCY_MAX_SAMPLE
     one_way_gossip: bool = False  # see _one_way_gossip
+    # Keep the default transport even where the configuration file asks for low latency:
+    # this part's samples may not fit it (low_latency_if_fits).
+    low_latency_refused: bool = False
 
     @classmethod
     def from_options(
@@ -66,10 +69,33 @@ class Endpoints:
 # transport hands it to a sending thread that batches it, and splits what does not fit a
 # batch. A link uses it only if both of its ends ask for it (with QoS off), and other
 # links keep the default. It does not split: a sample larger than the receiving link's
-# batch (49152 bytes on loopback here) closes that link. So a part asks for it only when
-# none of its samples can be larger than this (``swarm run`` asks for it, and the
-# simulator and each host check their own samples: docs/performance.md).
+# batch (49152 bytes on loopback here with the default batch size of 65535; measured:
+# the batch size of either end where it is smaller) closes that link. So a part uses it
+# only when none of its samples can be larger than two thirds of its configured batch
+# size, and at most this (``swarm run`` asks for it, and the simulator and each host check
+# their own samples: docs/performance.md). A configuration file that asks for the
+# transport itself is checked the same way, with its own batch size.
 LOW_LATENCY_MAX_SAMPLE = 32 * 1024
+
+
+def low_latency_limit(batch_size: int) -> int:
+    """The largest sample a part sends on the low-latency transport, for its
+    ``transport/link/tx/batch_size``: 32 KiB is two thirds of the 49152 bytes measured
+    with the default, and the same margin is kept below a smaller batch size. A link's
+    batch is the smaller of its two ends': give every part the same batch size."""
+    return min(LOW_LATENCY_MAX_SAMPLE, batch_size * 2 // 3)
+
+
+def asks_low_latency(endpoints: Endpoints) -> bool:
+    """Whether this part would open its session on the low-latency transport, asked for
+    by ``--low-latency`` or by its configuration file."""
+    if endpoints.low_latency_refused:
+        return False
+    if endpoints.low_latency:
+        return True
+    if endpoints.config_file is None:
+        return False
+    return json.loads(zenoh_config(endpoints).get_json("transport/unicast/lowlatency")) is True
 
 
 def low_latency_if_fits(
@@ -77,17 +103,20 @@ def low_latency_if_fits(
 ) -> Endpoints:
     """``endpoints``, without the low-latency transport if a part's largest sample
     (``largest`` bytes, ``what`` says of which kind) could be more than it takes."""
-    if not endpoints.low_latency:
+    if not asks_low_latency(endpoints):
         return endpoints
-    if largest > LOW_LATENCY_MAX_SAMPLE:
-        log.info(
+    batch_size = json.loads(zenoh_config(endpoints).get_json("transport/link/tx/batch_size"))
+    limit = low_latency_limit(int(batch_size))
+    if largest > limit:
+        (log.warning if endpoints.config_file is not None else log.info)(
             "the default Zenoh transport: %s may take %d bytes, more than the low-latency "
-            "transport's %d",
+            "transport's %d (for a batch size of %d)",
             what,
             largest,
-            LOW_LATENCY_MAX_SAMPLE,
+            limit,
+            batch_size,
         )
-        return dataclasses.replace(endpoints, low_latency=False)
+        return dataclasses.replace(endpoints, low_latency=False, low_latency_refused=True)
     log.info("Zenoh's low-latency transport: %s of at most %d bytes", what, largest)
     return endpoints
 
@@ -107,10 +136,15 @@ def _one_way_gossip(cfg: zenoh.Config) -> None:
     cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
 
 
-def _apply_options(cfg: zenoh.Config, endpoints: Endpoints) -> None:
-    if endpoints.low_latency:
+def _apply_options(cfg: zenoh.Config, endpoints: Endpoints, file_text: str = "") -> None:
+    if endpoints.low_latency_refused:
+        cfg.insert_json5("transport/unicast/lowlatency", "false")
+    elif endpoints.low_latency:
         _ask_low_latency(cfg)
-    if endpoints.one_way_gossip:
+    # Every part on the low-latency transport opens its links one way (_one_way_gossip),
+    # unless its file sets a strategy of its own.
+    low_latency = json.loads(cfg.get_json("transport/unicast/lowlatency")) is True
+    if endpoints.one_way_gossip or (low_latency and "autoconnect_strategy" not in file_text):
         _one_way_gossip(cfg)
 
 
@@ -151,14 +185,15 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
             cfg = zenoh.Config.from_file(str(path))
         except Exception as exc:  # zenoh raises its own ZError
             raise TransportError(f"{path}: not a valid Zenoh configuration: {exc}") from None
-        if "multicast" not in path.read_text():
+        text = path.read_text()
+        if "multicast" not in text:
             # Our defaults keep multicast scouting off; a file must ask for it by name.
             cfg.insert_json5("scouting/multicast/enabled", "false")
         if endpoints.listen:
             cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
         if endpoints.connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
-        _apply_options(cfg, endpoints)
+        _apply_options(cfg, endpoints, text)
         return cfg
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(endpoints.mode))
