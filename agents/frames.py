@@ -13,6 +13,7 @@ gives the same view or the precise :class:`~swarm.messages.MessageError`.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -200,6 +201,13 @@ class BatchReader:
         return [
             (robots[j], FrameView(out[at : at + size])) for j, at, size, _, _ in matches.tolist()
         ]
+
+    def kernel_args(self) -> tuple[Any, ...]:
+        """What the compiled passes read a batch with: the arrays that its index goes to,
+        the schema's version, the host's robots' names and the rows' array (which a laid
+        out batch of many repeated robots may replace)."""
+        names, frames = self._names, self._frames
+        return (names, frames, SCHEMA_VERSION, self._names_bytes, self._names_at, self._matches)
 
     def _read_compiled(self, payload: bytes) -> tuple[np.ndarray | None, int, bool] | None:
         """Index the batch and read the host's frames in compiled passes: (``out``, the

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from agents import checkpoint
+from agents.batch_kernel import NOT_PLAIN, NOT_READ, BatchAnswerer, CommandLayout
 from agents.behaviors import Sonars
 from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
@@ -140,9 +141,14 @@ class AgentHost(StopOnSignal):
         self._batched = False  # each sense batch answered in one compiled call if it can
         self._exchanges: list[tuple[KnowledgeExchange, AgentCore]] = []  # hybrid: each agent's
         self._batch_tick: tuple[np.ndarray, np.ndarray] | None = None  # read, not answered
+        # Over Zenoh, the batch's bytes, not read yet: read and answered in one call
+        # (agents.batch_kernel) if it can.
+        self._batch_payload: bytes | None = None
+        self._answerer: BatchAnswerer | None = None
         self._unsettled: np.ndarray | None = None  # the frames of _frames_at: see _settle
         self._any_pending = False  # some agent holds a frame (AgentHost._Agent.pending)
         self.batched_ticks = 0  # answered by _answer_batch_tick
+        self.written_batches = 0  # of them, the command batch written in the call too
         self.skipped_frames = 0
         self.sim_gone = False
         self._sim_gone_since: float | None = None  # not yet said: the end may follow
@@ -231,7 +237,12 @@ class AgentHost(StopOnSignal):
         end = self._loop() if scheduler is None else self._driven(scheduler)
         self._settle()
         if self._batched:
-            log.info("%s: %d ticks answered in one call", self.host_name, self.batched_ticks)
+            log.info(
+                "%s: %d ticks answered in one call (%d command batches written in it)",
+                self.host_name,
+                self.batched_ticks,
+                self.written_batches,
+            )
         if self.skipped_frames or self.drops.total:
             log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
         if self.inbox.has_channel:
@@ -426,7 +437,7 @@ class AgentHost(StopOnSignal):
         if not alive:
             self.sim_gone = True
             self._sim_gone_since = time.monotonic()
-            self._batch_tick = None
+            self._batch_tick = self._batch_payload = None
             for agent in self.agents.values():
                 agent.pending = None
             self._any_pending = False
@@ -485,11 +496,10 @@ class AgentHost(StopOnSignal):
         self._any_pending = True
 
     def _take_batch(self, item: Inbound) -> None:
-        older = self._batch_tick
-        if older is not None:
-            self._take_views(older)  # an older batch, not answered: as alone
-            self._batch_tick = None
-        one_call = older is None and self._batched and not self._any_pending
+        older = self._batch_tick is not None or self._batch_payload is not None
+        if older:
+            self._take_unanswered()  # an older batch, not answered: as alone
+        one_call = not older and self._batched and not self._any_pending
         laid_out = item.carried  # in process, the frames in their layout (swarm.carried)
         if type(laid_out) is LaidOutBatch:
             read = self._batch_reader.laid_out(laid_out)
@@ -498,15 +508,32 @@ class AgentHost(StopOnSignal):
             else:
                 self._take_views(read)
             return
+        if one_call and self._answerer is not None and type(item.payload) is bytes:
+            self._batch_payload = item.payload  # read and answered in one call (_loop)
+            return
+        self._take_payload(item.payload, item.key, one_call)
+
+    def _take_unanswered(self) -> None:
+        older, payload = self._batch_tick, self._batch_payload
+        self._batch_tick = self._batch_payload = None
+        if older is not None:
+            self._take_views(older)
+        if payload is not None:
+            self._take_payload(payload, self.keys.sense_batch, False)
+
+    def _take_payload(self, payload: bytes, key: str, one_call: bool) -> None:
+        """A sense batch's bytes: read by the compiled passes and kept to be answered in
+        one call (``one_call``, where they read it), or each agent taking its frame as
+        alone (a bad frame's precise error counted as a drop)."""
         if one_call:
-            read = self._batch_reader.read_all(item.payload)
+            read = self._batch_reader.read_all(payload)
             if read is not None:
                 self._batch_tick = read  # answered in one call if it can (_loop)
                 return
         try:
-            frames = self._batch_reader.read(item.payload)
+            frames = self._batch_reader.read(payload)
         except MessageError as exc:
-            self.drops.drop("invalid", item.key, str(exc))
+            self.drops.drop("invalid", key, str(exc))
             return
         for name, frame in frames:
             agent = self.agents.get(name)
@@ -562,21 +589,28 @@ class AgentHost(StopOnSignal):
         self._batched = True
         none = np.zeros((0, 5), dtype=np.int64)  # compiled or loaded now, not at a tick
         self._hosted_tick(np.zeros(1), none, np.zeros((n, 2)), np.zeros(n, dtype=np.int64))
+        # Over Zenoh, the sense batch's bytes are read and answered in one call, with the
+        # command batch's bytes written in it if they are CommandBatch.encode's (in
+        # process, the batches go as arrays).
+        carries = self.cmd_batch is None or self.cmd_batch.carries
+        layout = CommandLayout(self.options.robots)
+        if layout.ok and not carries:
+            answerer = BatchAnswerer(layout)
+            answerer(b"", *self._answer_args(answerer))  # compiled or loaded now: NOT_READ
+            self._answerer = answerer
 
-    def _hosted_tick(
-        self, out: np.ndarray, matches: np.ndarray, commands: np.ndarray, tasks: np.ndarray
-    ) -> tuple[float, int]:
-        return hosted_tick(
-            out,
-            matches,
+    def _tick_args(self, commands: np.ndarray, tasks: np.ndarray) -> tuple[Any, ...]:
+        """hosted_tick's arguments after the frames: the same objects at every tick (the
+        scalars made so by their conversion), for answer_batch's compiled function too."""
+        return (
             self._table,
             self._sonar_cos,
             self._sonar_sin,
             self._sonar_counts,
             self._gains,
-            self._full,
-            self._timeout,
-            self._ask_period,
+            float(self._full),
+            float(self._timeout),
+            int(self._ask_period),
             self._ask_phases,
             self._answer,
             commands,
@@ -585,28 +619,77 @@ class AgentHost(StopOnSignal):
             self._deciders,
         )
 
+    def _hosted_tick(
+        self, out: np.ndarray, matches: np.ndarray, commands: np.ndarray, tasks: np.ndarray
+    ) -> tuple[float, int]:
+        return hosted_tick(out, matches, *self._tick_args(commands, tasks))
+
+    def _answer_args(self, answerer: BatchAnswerer) -> tuple[tuple[Any, ...], tuple[Any, ...]]:
+        args = self._tick_args(answerer.commands, answerer.tasks)
+        return self._batch_reader.kernel_args(), args
+
     def _answer_taken_batch(self) -> None:
         """Answer the sense batch taken last, unless the host stops or its world ended."""
-        if self._batch_tick is not None and not (self.stop_requested or self.ended):
+        if self.stop_requested or self.ended:
+            return
+        if self._batch_tick is not None:
             self._answer_batch_tick()
+        elif self._batch_payload is not None:
+            self._answer_batch_payload()
+
+    def _answer_batch_payload(self) -> None:
+        """Read and answer the sense batch's bytes taken last in one compiled call
+        (agents.batch_kernel), its command batch's bytes written in it when no agent
+        decides; what it does not answer, each agent answers as alone."""
+        payload, answerer = self._batch_payload, self._answerer
+        assert payload is not None and answerer is not None
+        self._batch_payload = None
+        if self._exchanges and self._exchange_holds():
+            self._take_payload(payload, self.keys.sense_batch, False)
+            return
+        answered = answerer(payload, *self._answer_args(answerer))
+        if answered.status == NOT_READ:
+            self._take_payload(payload, self.keys.sense_batch, False)
+        elif answered.status == NOT_PLAIN:
+            self._take_views((answered.frames, answered.matches))
+        else:
+            commands, tasks = answerer.commands, answerer.tasks
+            self._finish_batch_tick(
+                answered.frames, answered.tick, answered.deciding, commands, tasks, answered.encoded
+            )
 
     def _answer_batch_tick(self) -> None:
         """Answer the sense batch read last in one compiled call (hosted_tick); when it
         is not a plain tick, each agent takes its frame as alone (due, share_tick)."""
-        assert self._batch_tick is not None and self.cmd_batch is not None
+        assert self._batch_tick is not None
         out, matches = self._batch_tick
         self._batch_tick = None
-        answer = self._answer
         if self._exchanges and self._exchange_holds():
             self._take_views((out, matches))
             return
         # New at every tick: in process they go to the simulator as they are.
-        n = len(answer)
+        n = len(self._answer)
         commands, tasks = np.empty((n, 2)), np.empty(n, dtype=np.int64)
         tick, deciding = self._hosted_tick(out, matches, commands, tasks)
         if tick < 0:
             self._take_views((out, matches))
             return
+        self._finish_batch_tick(out, tick, deciding, commands, tasks, None)
+
+    def _finish_batch_tick(
+        self,
+        out: np.ndarray,
+        tick: float,
+        deciding: int,
+        commands: np.ndarray,
+        tasks: np.ndarray,
+        encoded: bytes | None,
+    ) -> None:
+        """The rest of a tick that hosted_tick answered: the decisions and reports in
+        Python, the exchange's shares, then the command batch (``encoded``: its bytes,
+        written already when no agent decided) and the telemetry."""
+        assert self.cmd_batch is not None
+        answer = self._answer
         self.batched_ticks += 1
         self._unsettled = out
         self._waiting_since = None
@@ -634,14 +717,19 @@ class AgentHost(StopOnSignal):
             at = int(tick)
             for (exchange, core), row in zip(self._exchanges, answer.tolist()):
                 exchange.share_at(core, at, row[2], row[3])
-        laid_out = LaidOutCommands(int(tick), self._names, commands, tasks)
-        if self.cmd_batch.carries:  # in process: the numbers as they are (swarm.carried)
-            self.cmd_batch.put_carried(laid_out, laid_out.encode)
-            self.last_batch = (laid_out.tick, laid_out)
+        if encoded is not None and not self.cmd_batch.carries:
+            self.cmd_batch.put(encoded)
+            self.last_batch = (int(tick), encoded)
+            self.written_batches += 1
         else:
-            payload = laid_out.encode()
-            self.cmd_batch.put(payload)
-            self.last_batch = (laid_out.tick, payload)
+            laid_out = LaidOutCommands(int(tick), self._names, commands, tasks)
+            if self.cmd_batch.carries:  # in process: the numbers as they are (swarm.carried)
+                self.cmd_batch.put_carried(laid_out, laid_out.encode)
+                self.last_batch = (laid_out.tick, laid_out)
+            else:
+                payload = laid_out.encode()
+                self.cmd_batch.put(payload)
+                self.last_batch = (laid_out.tick, payload)
         for agent, telemetry in reports:
             telemetry.dropped = self.drops.total
             agent.telemetry.put_carried(telemetry, telemetry.encode)

@@ -20,6 +20,7 @@ import numpy as np
 
 from simulator import kernels, step_kernels
 from swarm import frame_layout as fl
+from swarm import msgpack_writers as mw
 from swarm.config import RESOURCE_TYPES
 from swarm.jit import compiled, entry_point
 from swarm.messages import SCHEMA_VERSION, SenseBatch, SenseFrame
@@ -83,86 +84,7 @@ def frames_room(
     return robots * fixed + (robots * markers + robots_seen) * detection
 
 
-@compiled
-def _put_bytes(buf: np.ndarray, p: int, blob: np.ndarray, start: int, end: int) -> int:
-    for k in range(start, end):
-        buf[p] = blob[k]
-        p += 1
-    return p
-
-
-@compiled
-def _put_float(buf: np.ndarray, p: int, x: float, scratch: np.ndarray, big: bool) -> int:
-    """0xcb and the float64, big-endian (msgpack's network order). ``scratch`` is a
-    float64 array of one, viewed as its 8 bytes."""
-    raw = scratch.view(np.uint8)
-    scratch[0] = x
-    buf[p] = 0xCB
-    for k in range(8):
-        buf[p + 1 + k] = raw[k] if big else raw[7 - k]
-    return p + 9
-
-
-@compiled
-def _put_uint(buf: np.ndarray, p: int, x: int, size: int) -> int:
-    for k in range(size):
-        buf[p + k] = (x >> (8 * (size - 1 - k))) & 0xFF
-    return p + size
-
-
-@compiled
-def _put_int(buf: np.ndarray, p: int, x: int) -> int:
-    """An integer in msgpack's smallest form, as msgpack-python packs it."""
-    if 0 <= x < 128:
-        buf[p] = x
-        return p + 1
-    if -32 <= x < 0:
-        buf[p] = x & 0xFF
-        return p + 1
-    if x >= 0:
-        if x < 256:
-            buf[p] = 0xCC
-            return _put_uint(buf, p + 1, x, 1)
-        if x < 65536:
-            buf[p] = 0xCD
-            return _put_uint(buf, p + 1, x, 2)
-        if x < 4294967296:
-            buf[p] = 0xCE
-            return _put_uint(buf, p + 1, x, 4)
-        buf[p] = 0xCF
-        return _put_uint(buf, p + 1, x, 8)
-    if x >= -128:
-        buf[p] = 0xD0
-        return _put_uint(buf, p + 1, x, 1)
-    if x >= -32768:
-        buf[p] = 0xD1
-        return _put_uint(buf, p + 1, x, 2)
-    if x >= -2147483648:
-        buf[p] = 0xD2
-        return _put_uint(buf, p + 1, x, 4)
-    buf[p] = 0xD3
-    return _put_uint(buf, p + 1, x, 8)
-
-
-@compiled
-def _put_array(buf: np.ndarray, p: int, n: int) -> int:
-    if n < 16:
-        buf[p] = 0x90 | n
-        return p + 1
-    if n < 65536:
-        buf[p] = 0xDC
-        return _put_uint(buf, p + 1, n, 2)
-    buf[p] = 0xDD
-    return _put_uint(buf, p + 1, n, 4)
-
-
-@compiled
-def _put_bool(buf: np.ndarray, p: int, x: bool) -> int:
-    buf[p] = 0xC3 if x else 0xC2
-    return p + 1
-
-
-@compiled
+@partial(compiled, depends_on=(mw,))  # its writers are compiled into it
 def _encode(
     header: np.ndarray,
     resources: np.ndarray,
@@ -213,22 +135,22 @@ def _encode(
     row = 0  # next row of the robots seen (sorted by the robot that sees)
     for i in range(n):
         offsets[i] = p
-        p = _put_bytes(buf, p, header, 0, len(header))
-        p = _put_int(buf, p, tick)
-        p = _put_float(buf, p, time, scratch, big)
-        p = _put_array(buf, p, 6)  # odom
-        p = _put_float(buf, p, time, scratch, big)
+        p = mw.put_bytes(buf, p, header, 0, len(header))
+        p = mw.put_int(buf, p, tick)
+        p = mw.put_float(buf, p, time, scratch, big)
+        p = mw.put_array(buf, p, 6)  # odom
+        p = mw.put_float(buf, p, time, scratch, big)
         for k in range(3):
-            p = _put_float(buf, p, pose[i, k], scratch, big)
+            p = mw.put_float(buf, p, pose[i, k], scratch, big)
         for k in range(2):
-            p = _put_float(buf, p, motor[i, k], scratch, big)
-        p = _put_array(buf, p, 2)  # sonar
-        p = _put_float(buf, p, time, scratch, big)
-        p = _put_array(buf, p, sonars)
+            p = mw.put_float(buf, p, motor[i, k], scratch, big)
+        p = mw.put_array(buf, p, 2)  # sonar
+        p = mw.put_float(buf, p, time, scratch, big)
+        p = mw.put_array(buf, p, sonars)
         for k in range(sonars):
-            p = _put_float(buf, p, sonar[i, k], scratch, big)
-        p = _put_array(buf, p, 2)  # fiducials: markers, then robots
-        p = _put_float(buf, p, time, scratch, big)
+            p = mw.put_float(buf, p, sonar[i, k], scratch, big)
+        p = mw.put_array(buf, p, 2)  # fiducials: markers, then robots
+        p = mw.put_float(buf, p, time, scratch, big)
         first = row
         while row < len(seen_i) and seen_i[row] == i:
             row += 1
@@ -236,32 +158,32 @@ def _encode(
         for j in range(markers):
             if markers_seen[i, j]:
                 count += 1
-        p = _put_array(buf, p, count)
+        p = mw.put_array(buf, p, count)
         for j in range(markers):
             if markers_seen[i, j]:
-                p = _put_bytes(buf, p, marker_heads, marker_starts[j], marker_starts[j + 1])
-                p = _put_float(buf, p, marker_range[i, j], scratch, big)
-                p = _put_float(buf, p, marker_bearing[i, j], scratch, big)
+                p = mw.put_bytes(buf, p, marker_heads, marker_starts[j], marker_starts[j + 1])
+                p = mw.put_float(buf, p, marker_range[i, j], scratch, big)
+                p = mw.put_float(buf, p, marker_bearing[i, j], scratch, big)
         for r in range(first, row):
-            p = _put_bytes(buf, p, robot_head, 0, len(robot_head))
-            p = _put_float(buf, p, seen_range[r], scratch, big)
-            p = _put_float(buf, p, seen_bearing[r], scratch, big)
-        p = _put_array(buf, p, 4)  # power
-        p = _put_float(buf, p, time, scratch, big)
-        p = _put_bytes(buf, p, resources, 0, len(resources))
-        p = _put_array(buf, p, resource_count)
+            p = mw.put_bytes(buf, p, robot_head, 0, len(robot_head))
+            p = mw.put_float(buf, p, seen_range[r], scratch, big)
+            p = mw.put_float(buf, p, seen_bearing[r], scratch, big)
+        p = mw.put_array(buf, p, 4)  # power
+        p = mw.put_float(buf, p, time, scratch, big)
+        p = mw.put_bytes(buf, p, resources, 0, len(resources))
+        p = mw.put_array(buf, p, resource_count)
         for k in range(resource_count):
-            p = _put_float(buf, p, levels[i, k], scratch, big)
-        p = _put_array(buf, p, resource_count)
+            p = mw.put_float(buf, p, levels[i, k], scratch, big)
+        p = mw.put_array(buf, p, resource_count)
         for k in range(resource_count):
-            p = _put_bool(buf, p, refilling[i, k])
-        p = _put_array(buf, p, 4)  # task
-        p = _put_float(buf, p, time, scratch, big)
-        p = _put_bool(buf, p, in_task[i])
-        p = _put_bool(buf, p, in_task[i] and actuator[i])
-        p = _put_float(buf, p, points[i], scratch, big)
-        p = _put_float(buf, p, lifetime[i], scratch, big)
-        p = _put_int(buf, p, deaths[i])
+            p = mw.put_bool(buf, p, refilling[i, k])
+        p = mw.put_array(buf, p, 4)  # task
+        p = mw.put_float(buf, p, time, scratch, big)
+        p = mw.put_bool(buf, p, in_task[i])
+        p = mw.put_bool(buf, p, in_task[i] and actuator[i])
+        p = mw.put_float(buf, p, points[i], scratch, big)
+        p = mw.put_float(buf, p, lifetime[i], scratch, big)
+        p = mw.put_int(buf, p, deaths[i])
     offsets[n] = p
     return p, views
 
@@ -338,7 +260,7 @@ def _layouts(
     return out
 
 
-@partial(compiled, depends_on=(kernels, step_kernels, fl))  # fl: _layouts' constants
+@partial(compiled, depends_on=(kernels, step_kernels, fl, mw))  # fl: _layouts' constants
 def _sense_and_encode(
     pos: np.ndarray,
     yaw: np.ndarray,
@@ -462,20 +384,7 @@ def _packed_bytes(first: int | None, *values: object) -> np.ndarray:
     return np.frombuffer(packed, dtype=np.uint8)
 
 
-@compiled
-def _put_bin_header(buf: np.ndarray, p: int, n: int) -> int:
-    """A bin's header in msgpack-python's shortest form."""
-    if n < 256:
-        buf[p] = 0xC4
-        return _put_uint(buf, p + 1, n, 1)
-    if n < 65536:
-        buf[p] = 0xC5
-        return _put_uint(buf, p + 1, n, 2)
-    buf[p] = 0xC6
-    return _put_uint(buf, p + 1, n, 4)
-
-
-@compiled
+@partial(compiled, depends_on=(mw,))  # its writers are compiled into it
 def _write_batch(
     frames: np.ndarray,
     offsets: np.ndarray,
@@ -497,16 +406,16 @@ def _write_batch(
     if needed > len(out):
         return -needed
     scratch = np.empty(1, dtype=np.float64)
-    p = _put_bytes(out, 0, head, 0, len(head))
-    p = _put_int(out, p, tick)
-    p = _put_bytes(out, p, time_key, 0, len(time_key))
-    p = _put_float(out, p, time, scratch, big)
-    p = _put_bytes(out, p, middle, 0, len(middle))
-    p = _put_array(out, p, count)
+    p = mw.put_bytes(out, 0, head, 0, len(head))
+    p = mw.put_int(out, p, tick)
+    p = mw.put_bytes(out, p, time_key, 0, len(time_key))
+    p = mw.put_float(out, p, time, scratch, big)
+    p = mw.put_bytes(out, p, middle, 0, len(middle))
+    p = mw.put_array(out, p, count)
     for k in range(count):
-        p = _put_bin_header(out, p, offsets[k + 1] - offsets[k])
-        p = _put_bytes(out, p, frames, offsets[k], offsets[k + 1])
-    return _put_bytes(out, p, tail, 0, len(tail))
+        p = mw.put_bin_header(out, p, offsets[k + 1] - offsets[k])
+        p = mw.put_bytes(out, p, frames, offsets[k], offsets[k + 1])
+    return mw.put_bytes(out, p, tail, 0, len(tail))
 
 
 class FrameBuffer:

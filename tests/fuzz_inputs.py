@@ -23,9 +23,11 @@ COMPILED = [
     "simulator.frames",
     "simulator.command_batches",
     "swarm.msgpack_kernels",
+    "swarm.msgpack_writers",
     "agents.frame_kernels",
     "agents.behavior_kernels",
     "agents.tick_kernel",
+    "agents.batch_kernel",
     "swarm.jit",
     "numba",
     "llvmlite",
@@ -65,28 +67,38 @@ for name in HOST.options.robots:
     geometry = SIM.engine.sonar_geometry()
     agent.core = AgentCore(CFG, "hybrid", 1, name, Sonars.from_geometry(geometry), exchange)
 QUERY = HOST.agents["r0"].core.exchange._on_query_for(KEYS.exchange_all)
-# A host of rl agents answers plain ticks of a sense batch in one compiled call.
-RL_HOST = AgentHost(CFG, AgentOptions(("r0", "r1"), "rl", 1, "fuzz"))
-for i, name in enumerate(RL_HOST.options.robots):
-    agent = RL_HOST.agents[name] = _Agent(BUS, KEYS.robot(name), True)
-    sonars = Sonars.from_geometry(SIM.engine.sonar_geometry())
-    agent.core = AgentCore(CFG, "rl", 1, name, sonars, hot=RL_HOST._table[i])
-RL_HOST.cmd_batch = BUS.publisher(KEYS.cmd_batch("fuzz-rl"))
-RL_HOST._prepare_batched_ticks()
-assert RL_HOST._batched
+
+
+def rl_host(bytes_alone: bool) -> AgentHost:
+    """A host of rl agents, which answers plain ticks of a sense batch in one compiled
+    call; ``bytes_alone``: its commands go as bytes, as over Zenoh, where the batch's
+    bytes are read and answered in one call (agents.batch_kernel)."""
+    host = AgentHost(CFG, AgentOptions(("r0", "r1"), "rl", 1, "fuzz"))
+    for i, name in enumerate(host.options.robots):
+        agent = host.agents[name] = _Agent(BUS, KEYS.robot(name), True)
+        sonars = Sonars.from_geometry(SIM.engine.sonar_geometry())
+        agent.core = AgentCore(CFG, "rl", 1, name, sonars, hot=host._table[i])
+    host.cmd_batch = BUS.publisher(KEYS.cmd_batch("fuzz-rl"))
+    host.cmd_batch.carries = not bytes_alone
+    host._prepare_batched_ticks()
+    assert host._batched and (host._answerer is not None) == bytes_alone
+    return host
+
+
+RL_HOST, RL_BYTES_HOST = rl_host(False), rl_host(True)
 
 
 BATCHED_SAID = "a tick was answered in one call"
 SAID: list[bool] = []
 
 
-def batched_tick(data: bytes) -> None:
-    RL_HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True))
-    RL_HOST._answer_taken_batch()
-    agents = RL_HOST.due()  # a tick that was not plain: each agent answers alone
+def batched_tick(host: AgentHost, data: bytes) -> None:
+    host._take_batch(Inbound("batch", KEYS.sense_batch, data, True))
+    host._answer_taken_batch()
+    agents = host.due()  # a tick that was not plain: each agent answers alone
     if agents:
-        RL_HOST.finish_tick(RL_HOST.share_tick(agents))
-    if RL_HOST.batched_ticks == 1 and not SAID:
+        host.finish_tick(host.share_tick(agents))
+    if RL_HOST.batched_ticks >= 1 and RL_BYTES_HOST.written_batches >= 1 and not SAID:
         print(BATCHED_SAID, file=sys.stderr)  # tests/test_fuzz.py looks for it
         SAID.append(True)
 
@@ -98,7 +110,8 @@ TARGETS = (
     lambda data: HOST._take_frame(HOST.agents["r0"], KEYS.robot("r0").sense, data),
     lambda data: HOST._take_batch(Inbound("batch", KEYS.sense_batch, data, True)),
     QUERY,
-    batched_tick,
+    lambda data: batched_tick(RL_HOST, data),
+    lambda data: batched_tick(RL_BYTES_HOST, data),
 )
 KINDS = tuple(MESSAGE_TYPES.values())
 assert len(TARGETS) + len(KINDS) <= 32  # tests/test_fuzz.py's corpus holds 32 choices
@@ -113,14 +126,15 @@ def one_input(data: bytes) -> None:
     else:
         with contextlib.suppress(MessageError):
             decode(KINDS[choice - len(TARGETS)], payload)
-    for host in (HOST, RL_HOST):
+    for host in (HOST, RL_HOST, RL_BYTES_HOST):
         for agent in host.agents.values():
             agent.pending = None  # keep the state small between inputs
         host._any_pending = False
-        host._batch_tick = None
+        host._batch_tick = host._batch_payload = None
     # As if the batched host had answered a tick before any: a valid batch that is not of
     # a whole second goes its one-call way, whatever the inputs before it were.
     RL_HOST._table[:, LAST_TICK] = -1.0
+    RL_BYTES_HOST._table[:, LAST_TICK] = -1.0
 
 
 if __name__ == "__main__":

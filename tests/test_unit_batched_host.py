@@ -67,6 +67,8 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     batched, alone = Host(engine, True, mode), Host(engine, False, mode)
     in_process = Host(engine, True, mode, carries=True)  # the batches laid out, both ways
     assert batched.host._batched and not alone.host._batched
+    assert batched.host._answerer is not None  # the bytes read and answered in one call
+    assert in_process.host._answerer is None
     commands_key = KEYS.cmd_batch(batched.host.host_name)
     telemetry = 0
     deaths_seen = set()  # the ticks whose frames show a death
@@ -96,6 +98,9 @@ def test_a_batched_host_sends_what_its_agents_alone_send(mode):
     alone_ticks = {0} | deaths_seen
     batched_ticks = 1200 - len(alone_ticks)
     assert batched.host.batched_ticks == in_process.host.batched_ticks == batched_ticks
+    # Over Zenoh the call wrote the command batch itself but where an agent decided.
+    assert batched_ticks - 100 < batched.host.written_batches < batched_ticks  # 1138, 1148
+    assert in_process.host.written_batches == 0
     assert isinstance(in_process.host.last_batch[1], LaidOutCommands)  # what went, carried
     assert isinstance(batched.host.last_batch[1], bytes)
     assert alone.host.batched_ticks == 0
@@ -124,12 +129,16 @@ def laid_out(engine: Engine) -> LaidOutBatch:
     return LaidOutBatch(engine.tick, engine.time, engine.names, *engine.last_layouts())
 
 
-def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send():
+@pytest.mark.parametrize("carries", [True, False])
+def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send(carries):
     """Hybrid mode: a tick in which an agent fuses or asks goes agent by agent; in the
-    others every agent shares its state after the one call, as it would alone."""
+    others every agent shares its state after the one call, as it would alone. In
+    process (``carries``) and over Zenoh, where the batch's bytes are read and answered
+    in one call (agents.batch_kernel)."""
     engine = Engine(CFG.world, 1)
-    batched, alone = Host(engine, True, "hybrid", carries=True), Host(engine, False, "hybrid")
+    batched, alone = Host(engine, True, "hybrid", carries=carries), Host(engine, False, "hybrid")
     assert batched.host._batched and not alone.host._batched
+    assert (batched.host._answerer is None) == carries
     events_key = KEYS.robot("r0").exchange_events.rsplit("/", 1)[-1]
     events = 0
     deaths_seen = set()  # the ticks whose frames show a death
@@ -138,7 +147,7 @@ def test_a_batched_host_of_the_exchange_sends_what_its_agents_alone_send():
             engine.resources.levels[1, :] = 0.0  # r1 dies at the next step: it asks all
         engine.frames_and_layouts(True, split=False)
         payload = engine.last_sense_batch()
-        sent = batched.tick(payload, laid_out=laid_out(engine))
+        sent = batched.tick(payload, laid_out=laid_out(engine) if carries else None)
         assert sent == alone.tick(payload), f"tick {tick}"
         events += sum(key.endswith(events_key) for key, _ in sent)
         engine.command_batch(sent[0][1])

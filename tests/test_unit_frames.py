@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from simulator import frames
+from swarm import msgpack_writers as mw
 
 INTS = sorted(
     {b + d for b in (0, 128, 256, 65536, 2**32, -32, -128, -32768, -(2**31)) for d in (-1, 0, 1)}
@@ -29,18 +30,18 @@ def _written(put, *args) -> bytes:
 
 @pytest.mark.parametrize("x", INTS)
 def test_integers_take_msgpacks_smallest_form(x):
-    assert _written(frames._put_int, x) == msgpack.packb(x)
+    assert _written(mw.put_int, x) == msgpack.packb(x)
 
 
 @pytest.mark.parametrize("n", [0, 1, 15, 16, 65535, 65536])
 def test_array_headers(n):
-    assert _written(frames._put_array, n) == msgpack.packb([None] * n)[: -n or None]
+    assert _written(mw.put_array, n) == msgpack.packb([None] * n)[: -n or None]
 
 
 @pytest.mark.parametrize("x", [0.0, -0.0, 1.5, -1e-310, 1e308, math.inf, -math.inf, math.nan])
 def test_floats_are_float64_big_endian(x):
     scratch = np.empty(1)
-    assert _written(frames._put_float, x, scratch, frames._BIG_ENDIAN) == msgpack.packb(x)
+    assert _written(mw.put_float, x, scratch, frames._BIG_ENDIAN) == msgpack.packb(x)
 
 
 def test_the_constant_parts_are_msgpacks_own():
