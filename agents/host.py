@@ -40,16 +40,22 @@ from agents.batch_kernel import NOT_PLAIN, NOT_READ, BatchAnswerer, CommandLayou
 from agents.behaviors import Sonars
 from agents.core import AgentCore, AgentOutput, agent_rng
 from agents.exchange import KnowledgeExchange, LocalPeers
-from agents.frames import BatchReader, FrameView, read_frame
+from agents.frame_answer import NOT_PLAIN as FRAME_NOT_PLAIN
+from agents.frame_answer import NOT_READ as FRAME_NOT_READ
+from agents.frame_answer import answer_frame
+from agents.frames import FAST_MAX_BYTES, BatchReader, FrameView, read_frame
 from agents.scheduler import HostScheduler
-from agents.tick_kernel import HOT_SIZE, RUNNING, hosted_tick
+from agents.tick_kernel import ACTUATOR, HOT_SIZE, RUNNING, hosted_tick
 from swarm.bus import Bus, Publisher, ZenohBus
 from swarm.carried import LaidOutBatch, LaidOutCommands
 from swarm.config import SwarmConfig
 from swarm.drops import DropCounter
+from swarm.frame_layout import HEAD
 from swarm.inbox import Inbound, Inbox
+from swarm.jit import entry_point
 from swarm.keys import RobotKeys, WorldKeys
 from swarm.messages import (
+    SCHEMA_VERSION,
     CommandBatch,
     MessageError,
     SonarGeometry,
@@ -57,7 +63,7 @@ from swarm.messages import (
     decode,
 )
 from swarm.transport import Endpoints, StopOnSignal, asks_low_latency, low_latency_if_fits
-from swarm.velocity_wire import velocity_bytes
+from swarm.velocity_wire import velocity_bytes, velocity_bytes_of
 
 log = logging.getLogger("swarm.agent")
 
@@ -145,6 +151,12 @@ class AgentHost(StopOnSignal):
         # (agents.batch_kernel) if it can.
         self._batch_payload: bytes | None = None
         self._answerer: BatchAnswerer | None = None
+        # Over Zenoh, a single agent's frame's bytes, not read yet: read and answered in
+        # one call (agents.frame_answer) if it can; the compiled function, once prepared.
+        self._frame_payload: tuple[_Agent, bytes] | None = None
+        self._answer_frame: Any = None
+        self._unsettled_frame: tuple[AgentCore, np.ndarray] | None = None  # see _settle
+        self.frame_ticks = 0  # a single agent's ticks answered in that one call
         self._unsettled: np.ndarray | None = None  # the frames of _frames_at: see _settle
         self._any_pending = False  # some agent holds a frame (AgentHost._Agent.pending)
         self.batched_ticks = 0  # answered by _answer_batch_tick
@@ -223,6 +235,7 @@ class AgentHost(StopOnSignal):
             for name, geometry in geometries.items():
                 self._start_agent(bus, self.agents[name], geometry, declared)
             self._prepare_batched_ticks()
+            self._prepare_frame_ticks()
             if scheduler is not None:
                 scheduler.attach(self)  # before the simulator can see a frame answered
         log.info(
@@ -243,6 +256,8 @@ class AgentHost(StopOnSignal):
                 self.batched_ticks,
                 self.written_batches,
             )
+        if self._answer_frame is not None:
+            log.info("%s: %d frames answered in one call", self.host_name, self.frame_ticks)
         if self.skipped_frames or self.drops.total:
             log.info("skipped %d old frames; dropped %s", self.skipped_frames, self.drops.as_dict())
         if self.inbox.has_channel:
@@ -437,7 +452,7 @@ class AgentHost(StopOnSignal):
         if not alive:
             self.sim_gone = True
             self._sim_gone_since = time.monotonic()
-            self._batch_tick = self._batch_payload = None
+            self._batch_tick = self._batch_payload = self._frame_payload = None
             for agent in self.agents.values():
                 agent.pending = None
             self._any_pending = False
@@ -466,14 +481,30 @@ class AgentHost(StopOnSignal):
         ``read_frame`` would give; swarm.carried)."""
         if agent is None or agent.core is None:
             return
+        if self._frame_payload is not None:  # an older frame, not answered: as alone
+            older, old_payload = self._frame_payload
+            self._frame_payload = None
+            self._read_frame(older, older.sense_key, old_payload)
+        elif (
+            self._answer_frame is not None
+            and agent.pending is None
+            and layout is None
+            and type(payload) is bytes
+            and len(payload) <= FAST_MAX_BYTES
+        ):
+            self._frame_payload = (agent, payload)  # read and answered in one call (_loop)
+            return
         if type(layout) is np.ndarray:
-            frame = FrameView(layout)
+            self._take_view(agent, key, FrameView(layout))
         else:
-            try:
-                frame = read_frame(payload)
-            except MessageError as exc:
-                self.drops.drop("invalid", key, str(exc))
-                return
+            self._read_frame(agent, key, payload)
+
+    def _read_frame(self, agent: _Agent, key: str, payload: bytes) -> None:
+        try:
+            frame = read_frame(payload)
+        except MessageError as exc:
+            self.drops.drop("invalid", key, str(exc))
+            return
         self._take_view(agent, key, frame)
 
     def _take_view(self, agent: _Agent, key: str, frame: FrameView) -> None:
@@ -629,13 +660,74 @@ class AgentHost(StopOnSignal):
         return self._batch_reader.kernel_args(), args
 
     def _answer_taken_batch(self) -> None:
-        """Answer the sense batch taken last, unless the host stops or its world ended."""
+        """Answer the sense batch taken last, or a single agent's frame taken to be answered
+        in one call, unless the host stops or its world ended."""
         if self.stop_requested or self.ended:
             return
         if self._batch_tick is not None:
             self._answer_batch_tick()
         elif self._batch_payload is not None:
             self._answer_batch_payload()
+        elif self._frame_payload is not None:
+            self._answer_frame_payload()
+
+    # ---- a single agent's ticks ------------------------------------------------------------
+
+    def _prepare_frame_ticks(self) -> None:
+        """Over Zenoh, read and answer a single agent's frames in one compiled call
+        (agents.frame_answer): not with the knowledge exchange, whose hooks see each
+        frame, nor with checkpoints, whose times each tick keeps (as batched ticks)."""
+        if self.batch or len(self.agents) != 1 or self.options.checkpoint_dir is not None:
+            return
+        agent = next(iter(self.agents.values()))
+        core = agent.core
+        if core is None or core.exchanging or agent.cmd_vel is None or agent.cmd_vel.carries:
+            return
+        args = (b"", np.empty(1), SCHEMA_VERSION, *self._frame_args(core))
+        run = entry_point(answer_frame, args)
+        run(*args)  # compiled or loaded now, not at a tick: NOT_READ
+        self._answer_frame = run
+
+    @staticmethod
+    def _frame_args(core: AgentCore) -> tuple[Any, ...]:
+        """answer_frame's arguments after the frame's: the same objects at every tick."""
+        gains, full, timeout = core._gains, float(core._full), float(core._timeout)
+        return (core.hot, core._sonar_cos, core._sonar_sin, gains, full, timeout)
+
+    def _answer_frame_payload(self) -> None:
+        """A single agent's frame read and answered in one call: its velocity command
+        sent from the call's answer where the action runs on, in a tick that is not a
+        whole second, with the actuator as it was; the rest as ``on_view`` goes on after
+        ``agent_tick`` (``conclude``), and a frame that is not plain as alone."""
+        assert self._frame_payload is not None
+        agent, payload = self._frame_payload
+        self._frame_payload = None
+        core, key = agent.core, agent.sense_key
+        assert core is not None and agent.cmd_vel is not None
+        data = np.empty(HEAD + len(payload))  # as read_frame: new, the views outlive it
+        args = (payload, data, SCHEMA_VERSION, *self._frame_args(core))
+        status, tick, state, v, w, actuator = self._answer_frame(*args)
+        if status == FRAME_NOT_READ:
+            self._read_frame(agent, key, payload)
+            return
+        if status == FRAME_NOT_PLAIN:
+            self._take_view(agent, key, FrameView(data))
+            return
+        tick = int(tick)
+        if (
+            status == RUNNING
+            and tick % core.ticks_per_second != 0
+            and core.hot[ACTUATOR] == (1.0 if actuator else 0.0)
+        ):
+            velocity = velocity_bytes_of(tick, v, w)
+            agent.cmd_vel.put(velocity)
+            agent.last_answer = (b"", velocity)
+            self._unsettled_frame = (core, data)  # made only when read (_settle)
+            self.frame_ticks += 1
+            return
+        self._unsettled_frame = None  # older than this frame, which conclude keeps
+        frame = FrameView(data)
+        self.finish_tick([(agent, frame, core.conclude(frame, status, state, v, w, actuator))])
 
     def _answer_batch_payload(self) -> None:
         """Read and answer the sense batch's bytes taken last in one compiled call
@@ -748,8 +840,13 @@ class AgentHost(StopOnSignal):
                 self._take_view(agent, agent.sense_key, frame)
 
     def _settle(self) -> None:
-        """A batched tick leaves each agent's last frame unset: it is only read apart from
-        ticks (a frame taken as alone, the end, ``cores``), and made then."""
+        """A batched tick leaves each agent's last frame unset, and a single agent's tick
+        answered in one call its agent's: it is only read apart from ticks (a frame taken
+        as alone, the end, ``cores``), and made then."""
+        single = self._unsettled_frame
+        if single is not None:
+            self._unsettled_frame = None
+            single[0].last_frame = FrameView(single[1])
         out = self._unsettled
         if out is None:
             return

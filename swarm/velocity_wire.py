@@ -57,12 +57,16 @@ _READERS = _readers()
 
 def velocity_bytes(command: VelocityCommand) -> bytes:
     """``command.encode()``, the same bytes."""
-    tick, v, w = command.tick, command.v, command.w
+    return velocity_bytes_of(command.tick, command.v, command.w)
+
+
+def velocity_bytes_of(tick: int, v: float, w: float) -> bytes:
+    """``VelocityCommand(tick, v, w).encode()``, the same bytes, with no object made."""
     if type(tick) is int and type(v) is float and type(w) is float:
         for low, high, head, layout in _LAYOUTS:
             if low <= tick <= high:
                 return layout.pack(head, tick, _V, v, _W, w, _TAIL)
-    return command.encode()
+    return VelocityCommand(tick, v, w).encode()
 
 
 def read_velocity(payload: bytes | bytearray | memoryview) -> tuple[int, float, float]:

@@ -28,6 +28,7 @@ COMPILED = [
     "agents.behavior_kernels",
     "agents.tick_kernel",
     "agents.batch_kernel",
+    "agents.frame_answer",
     "swarm.jit",
     "numba",
     "llvmlite",
@@ -87,6 +88,27 @@ def rl_host(bytes_alone: bool) -> AgentHost:
 
 RL_HOST, RL_BYTES_HOST = rl_host(False), rl_host(True)
 
+# An rl agent alone whose commands go as bytes, as over Zenoh: its frames are read and
+# answered in one compiled call (agents.frame_answer).
+ALONE = AgentHost(CFG, AgentOptions(("r0",), "rl", 1, "fuzz"))
+ALONE_AGENT = ALONE.agents["r0"] = _Agent(BUS, KEYS.robot("r0"), False)
+ALONE_AGENT.core = AgentCore(
+    CFG, "rl", 1, "r0", Sonars.from_geometry(SIM.engine.sonar_geometry()), hot=ALONE._table[0]
+)
+for publisher in ALONE_AGENT.publishers():
+    publisher.carries = False
+ALONE.cmd_batch = None
+ALONE._prepare_frame_ticks()
+assert ALONE._answer_frame is not None
+
+
+def alone_tick(data: bytes) -> None:
+    ALONE._take_frame(ALONE_AGENT, KEYS.robot("r0").sense, data)
+    ALONE._answer_taken_batch()
+    agents = ALONE.due()
+    if agents:
+        ALONE.finish_tick(ALONE.share_tick(agents))
+
 
 BATCHED_SAID = "a tick was answered in one call"
 SAID: list[bool] = []
@@ -98,7 +120,8 @@ def batched_tick(host: AgentHost, data: bytes) -> None:
     agents = host.due()  # a tick that was not plain: each agent answers alone
     if agents:
         host.finish_tick(host.share_tick(agents))
-    if RL_HOST.batched_ticks >= 1 and RL_BYTES_HOST.written_batches >= 1 and not SAID:
+    answered = RL_HOST.batched_ticks and RL_BYTES_HOST.written_batches and ALONE.frame_ticks
+    if answered and not SAID:
         print(BATCHED_SAID, file=sys.stderr)  # tests/test_fuzz.py looks for it
         SAID.append(True)
 
@@ -112,6 +135,7 @@ TARGETS = (
     QUERY,
     lambda data: batched_tick(RL_HOST, data),
     lambda data: batched_tick(RL_BYTES_HOST, data),
+    alone_tick,
 )
 KINDS = tuple(MESSAGE_TYPES.values())
 assert len(TARGETS) + len(KINDS) <= 32  # tests/test_fuzz.py's corpus holds 32 choices
@@ -126,15 +150,16 @@ def one_input(data: bytes) -> None:
     else:
         with contextlib.suppress(MessageError):
             decode(KINDS[choice - len(TARGETS)], payload)
-    for host in (HOST, RL_HOST, RL_BYTES_HOST):
+    for host in (HOST, RL_HOST, RL_BYTES_HOST, ALONE):
         for agent in host.agents.values():
             agent.pending = None  # keep the state small between inputs
         host._any_pending = False
-        host._batch_tick = host._batch_payload = None
+        host._batch_tick = host._batch_payload = host._frame_payload = None
     # As if the batched host had answered a tick before any: a valid batch that is not of
     # a whole second goes its one-call way, whatever the inputs before it were.
     RL_HOST._table[:, LAST_TICK] = -1.0
     RL_BYTES_HOST._table[:, LAST_TICK] = -1.0
+    ALONE._table[:, LAST_TICK] = -1.0
 
 
 if __name__ == "__main__":

@@ -216,14 +216,14 @@ def test_coverage_guided_fuzzing_of_every_input_handler_finds_no_crash(tmp_path)
     corpus.mkdir()
     # The fuzz target reads its choice (a handler, or a kind to decode) from the input's
     # last byte (atheris takes integers from the end), the payload from the rest: every
-    # choice of each sample, and of a world's sense batches, which a batched host can
-    # answer in one call.
+    # choice of each sample, and of a world's sense batches and frames, which a batched
+    # host and an agent alone can answer in one call.
     choices = range(32)  # more than tests/fuzz_inputs.py has handlers and kinds
     engine = Engine(load_config("paper").world, 1)
     batches = []
     for _ in range(4):
-        engine.frames_and_layouts(False, split=False)
-        batches.append(engine.last_sense_batch())
+        frames = engine.frames_and_layouts(False)[0]
+        batches += [engine.last_sense_batch(), frames[0]]
         engine.step()
     payloads = [message.encode() for message in SAMPLES.values()] + batches
     for i, payload in enumerate(payloads):
