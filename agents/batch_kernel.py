@@ -23,9 +23,10 @@ from typing import Any, NamedTuple
 import msgpack
 import numpy as np
 
-from agents import frame_kernels, tick_kernel
+from agents import behavior_kernels, frame_kernels, tick_kernel
 from agents.frame_kernels import index_sense_batch, match_wanted, read_matched_frames
 from agents.tick_kernel import hosted_tick
+from swarm import frame_layout
 from swarm import msgpack_kernels as mk
 from swarm import msgpack_writers as mw
 from swarm.jit import compiled, entry_point
@@ -38,8 +39,11 @@ ANSWERED = 0  # hosted_tick answered the tick; the bytes too if no agent decides
 NOT_PLAIN = 1  # the frames are read, but each agent answers its own (hosted_tick's -1)
 NOT_READ = 2  # the fast readers did not read the batch: BatchReader.read does
 
-# The kernels it calls compile into it: its cache goes when one of their sources changes.
-_kernel = partial(compiled, depends_on=(frame_kernels, tick_kernel, mk, mw))
+# The kernels it calls compile into it, theirs too: its cache goes when one of their
+# sources changes.
+_kernel = partial(
+    compiled, depends_on=(frame_kernels, tick_kernel, behavior_kernels, frame_layout, mk, mw)
+)
 
 
 def _packed(value: object) -> np.ndarray:

@@ -17,10 +17,11 @@ from functools import partial
 
 import numpy as np
 
-from agents import frame_kernels, tick_kernel
+from agents import behavior_kernels, frame_kernels, tick_kernel
 from agents.frame_kernels import read_sense_frame
 from agents.tick_kernel import DEATHS, LAST_TICK, agent_tick
 from swarm import frame_layout
+from swarm import msgpack_kernels as mk
 from swarm.frame_layout import DEATHS as FRAME_DEATHS
 from swarm.frame_layout import SONARS, TICK
 from swarm.jit import compiled
@@ -28,7 +29,11 @@ from swarm.jit import compiled
 NOT_READ = -2  # the compiled read did not read it: read_frame (decode) does
 NOT_PLAIN = -1  # read, but the host's checks and on_view take it from here
 
-_kernel = partial(compiled, depends_on=(frame_kernels, tick_kernel, frame_layout))
+# The kernels it calls compile into it, theirs too: its cache goes when one of their
+# sources changes.
+_kernel = partial(
+    compiled, depends_on=(frame_kernels, tick_kernel, behavior_kernels, frame_layout, mk)
+)
 
 
 @_kernel

@@ -450,9 +450,10 @@ class AgentHost(StopOnSignal):
         """A simulator that vanishes without ending its world crashed: the agents stay,
         keep what they learnt, and carry on with the next simulator of this world."""
         if not alive:
+            self._take_held()  # taken as the frames were before the simulator went
             self.sim_gone = True
             self._sim_gone_since = time.monotonic()
-            self._batch_tick = self._batch_payload = self._frame_payload = None
+            self._batch_tick = None
             for agent in self.agents.values():
                 agent.pending = None
             self._any_pending = False
@@ -663,6 +664,7 @@ class AgentHost(StopOnSignal):
         """Answer the sense batch taken last, or a single agent's frame taken to be answered
         in one call, unless the host stops or its world ended."""
         if self.stop_requested or self.ended:
+            self._take_held()
             return
         if self._batch_tick is not None:
             self._answer_batch_tick()
@@ -670,6 +672,18 @@ class AgentHost(StopOnSignal):
             self._answer_batch_payload()
         elif self._frame_payload is not None:
             self._answer_frame_payload()
+
+    def _take_held(self) -> None:
+        """Take the bytes held to be answered in one call as they would have been taken
+        without it, when they will not be answered (the world ended, a stop, the
+        simulator gone): their drops counted, a frame sent again answered again, a
+        restarted simulator's world seen."""
+        if self._batch_payload is not None:
+            payload, self._batch_payload = self._batch_payload, None
+            self._take_payload(payload, self.keys.sense_batch, True)
+        if self._frame_payload is not None:
+            (agent, payload), self._frame_payload = self._frame_payload, None
+            self._read_frame(agent, agent.sense_key, payload)
 
     # ---- a single agent's ticks ------------------------------------------------------------
 

@@ -116,7 +116,9 @@ def low_latency_if_fits(
             limit,
             batch_size,
         )
-        return dataclasses.replace(endpoints, low_latency=False, low_latency_refused=True)
+        # Its peers may be on the low-latency transport: it opens its links one way too.
+        refused = dataclasses.replace(endpoints, low_latency=False, low_latency_refused=True)
+        return dataclasses.replace(refused, one_way_gossip=True)
     log.info("Zenoh's low-latency transport: %s of at most %d bytes", what, largest)
     return endpoints
 
@@ -136,7 +138,7 @@ def _one_way_gossip(cfg: zenoh.Config) -> None:
     cfg.insert_json5("scouting/gossip/autoconnect_strategy", '{peer: {to_peer: "greater-zid"}}')
 
 
-def _apply_options(cfg: zenoh.Config, endpoints: Endpoints, file_text: str = "") -> None:
+def _apply_options(cfg: zenoh.Config, endpoints: Endpoints) -> None:
     if endpoints.low_latency_refused:
         cfg.insert_json5("transport/unicast/lowlatency", "false")
     elif endpoints.low_latency:
@@ -144,7 +146,8 @@ def _apply_options(cfg: zenoh.Config, endpoints: Endpoints, file_text: str = "")
     # Every part on the low-latency transport opens its links one way (_one_way_gossip),
     # unless its file sets a strategy of its own.
     low_latency = json.loads(cfg.get_json("transport/unicast/lowlatency")) is True
-    if endpoints.one_way_gossip or (low_latency and "autoconnect_strategy" not in file_text):
+    own = json.loads(cfg.get_json("scouting/gossip/autoconnect_strategy")) is not None
+    if endpoints.one_way_gossip or (low_latency and not own):
         _one_way_gossip(cfg)
 
 
@@ -193,7 +196,7 @@ def zenoh_config(endpoints: Endpoints) -> zenoh.Config:
             cfg.insert_json5("listen/endpoints", json.dumps(list(endpoints.listen)))
         if endpoints.connect:
             cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
-        _apply_options(cfg, endpoints, text)
+        _apply_options(cfg, endpoints)
         return cfg
     cfg = zenoh.Config()
     cfg.insert_json5("mode", json.dumps(endpoints.mode))

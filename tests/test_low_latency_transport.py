@@ -63,6 +63,9 @@ def test_a_file_that_asks_for_it_is_checked_like_the_option(tmp_path, caplog):
         refused = large._endpoints()
     assert not asks_low_latency(refused)
     assert not lowlatency(refused)  # the file's own setting is turned off
+    # Its peers may be on the transport: it opens its links one way as they do.
+    strategy = json.loads(zenoh_config(refused).get_json("scouting/gossip/autoconnect_strategy"))
+    assert strategy["peer"]["to_peer"] == "greater-zid"
     assert "more than the low-latency transport's 32768" in caplog.text
     plain = Endpoints(config_file=config_file(tmp_path, ""))
     assert not asks_low_latency(plain) and not lowlatency(plain)

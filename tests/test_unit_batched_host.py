@@ -223,6 +223,10 @@ def test_incomplete_ticks_skipped_frames_a_lost_simulator_and_the_end_alike():
     assert both(frames(), gone) == []
     back = Inbound("sim", KEYS.alive_sim, b"", True, None)
     assert len(both(frames(), back)) >= 1
+    # A bad batch, then the simulator gone: its drop counted all the same.
+    assert both(b"\x93\x01", gone) == []
+    assert batched.host.drops.total == alone.host.drops.total == 1
+    assert len(both(frames(), back)) >= 1
     engine.step()
     for _ in range(5):
         both(frames())
@@ -230,6 +234,9 @@ def test_incomplete_ticks_skipped_frames_a_lost_simulator_and_the_end_alike():
     # The world ends after its batch came: nothing more is sent.
     ended = WorldState("ended", engine.tick, engine.time, 1, 0.1, engine.names, "lockstep", {})
     end = Inbound("world", KEYS.world_state, ended.encode(), True, None)
+    assert both(b"\x93\x02", end) == []  # a bad batch before the end: counted
+    assert batched.host.drops.total == alone.host.drops.total == 2
+    batched.host.ended = alone.host.ended = False
     assert both(frames(), end) == []
     assert batched.host.ended and alone.host.ended
     assert batched.host.batched_ticks > 20

@@ -5,6 +5,7 @@ death, a frame sent again, a bad frame and a simulator that starts over."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from agents.host import AgentHost, AgentOptions, _Agent
@@ -14,6 +15,7 @@ from swarm.frame_layout import frame_width
 from swarm.inbox import Inbound, Inbox
 from swarm.inproc import InprocNetwork
 from swarm.keys import WorldKeys
+from swarm.messages import WorldState
 from swarm.velocity_wire import read_velocity
 
 CFG = load_config("paper")
@@ -142,3 +144,37 @@ def test_not_with_the_exchange_nor_in_process():
     host.cmd_batch = None
     host._prepare_frame_ticks()  # in process the frames come laid out, carried
     assert host._answer_frame is None
+
+
+def test_frames_held_for_the_call_and_not_answered_are_taken_as_before():
+    """A frame held to be answered in one call, then the simulator gone, a stop or the
+    world's end in the same drain: taken as it was without the call (its drop counted,
+    a frame sent again answered again, a restarted simulator's world seen)."""
+    engine = Engine(CFG.world, 1)
+    fast, slow = Alone(engine, True), Alone(engine, False)
+    gone = Inbound("sim", KEYS.alive_sim, b"", False)
+    back = Inbound("sim", KEYS.alive_sim, b"", True)
+
+    def both(payload: bytes, *more: Inbound) -> list[tuple[str, bytes]]:
+        sent = fast.tick(payload, *more)
+        assert sent == slow.tick(payload, *more)
+        assert fast.host.drops.total == slow.host.drops.total
+        hot = (fast.host.cores["r0"].hot, slow.host.cores["r0"].hot)
+        assert np.array_equal(*hot, equal_nan=True)  # NaN: no last tick, a new world
+        return sent
+
+    frames = []
+    for _ in range(40):
+        frames.append(engine.frames_and_layouts(False)[0][0])
+        step(engine, both(frames[-1]))
+    assert both(frames[-1], gone)  # sent again: answered again, then the simulator went
+    both(frames[-1], back)
+    assert both(b"\x93\x01", gone) == [] and fast.host.drops.total == 1
+    both(frames[-1], back)
+    both(frames[30], gone)  # a restarted simulator's older frame: a new world
+    for _ in range(10):
+        step(engine, both(engine.frames_and_layouts(False)[0][0], back))
+    ended = WorldState("ended", engine.tick, engine.time, 1, 0.1, engine.names, "lockstep", {})
+    end = Inbound("world", KEYS.world_state, ended.encode(), True)
+    assert both(b"\x93\x02", end) == [] and fast.host.drops.total == 2
+    assert fast.host.ended and slow.host.ended
